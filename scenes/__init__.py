@@ -1,0 +1,1 @@
+"""Objects, placement, cameras, the format-neutral animated scene and USD export."""
