@@ -1,0 +1,302 @@
+"""`BodyModel`: the one adapter over Anny used by every stage.
+
+Parameters meant for optimization (`BodyParams`, batch B):
+    transl        (B, 3)      world position of Anny's root bone (between the hips)
+    global_orient (B, 6)      root rotation, 6D (Zhou et al. 2019): continuous, so Adam
+                              handles large turns (the body may face any yaw)
+    body_pose     (B, 35, 3)  axis-angle per body bone (BODY_BONES)
+    left_hand     (B, 19, 3)  axis-angle per left finger bone (HAND_BONES['L'])
+    right_hand    (B, 19, 3)  axis-angle per right finger bone (HAND_BONES['R'])
+    eyes          (B, 2, 3)   axis-angle per eye
+    phenotype     (B, 6)      Anny's [gender, age, muscle, weight, height, proportions] in [0, 1]
+
+Local rotations are axis-angle in each bone's own rest frame (Anny's 'local-bone'
+parameterization): zero is the rest pose, three numbers per bone (minimal, no
+normalization), and a finger's flexion is a rotation about one bone axis, which
+makes the joint limits, pose priors and hand synergies in `saga.body.priors`
+simple per-axis boxes and linear spaces. Toes stay at rest.
+
+Conventions: metres, z up, ground at z = 0 after placement. In its rest frame the
+body faces -y (`FORWARD`), +x is the body's left; the right hand grasps. Anny's
+own rest pose has its feet at z ~ -0.87 relative to the root at z ~ 0.05, so a
+standing body on the ground has transl z ~ `standing_height(phenotype)`.
+
+Forward returns vertices (B, V, 3), joints (B, J, 3) (bone heads, J = 104) and
+markers (B, N, 3); `vertex_ids` evaluates only the vertices a loss needs (the
+rest shape, skinning and normals are then computed for those rows only).
+"""
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, fields, replace
+from typing import Optional, Sequence
+
+import numpy as np
+import torch
+
+from saga.body.rotations import axis_angle_to_matrix, matrix_to_rot6d, rot6d_to_matrix
+
+FORWARD = np.array([0.0, -1.0, 0.0])  # body facing in its rest frame
+UP = np.array([0.0, 0.0, 1.0])
+PHENOTYPE_LABELS = ("gender", "age", "muscle", "weight", "height", "proportions")
+
+_SIDES = ("L", "R")
+BODY_BONES: tuple[str, ...] = tuple(
+    [f"{b}.{s}" for s in _SIDES for b in ("pelvis", "upperleg01", "upperleg02", "lowerleg01", "lowerleg02", "foot")]
+    + ["spine05", "spine04", "spine03", "spine02", "spine01"]
+    + [f"{b}.{s}" for s in _SIDES for b in ("clavicle", "shoulder01", "upperarm01", "upperarm02",
+                                              "lowerarm01", "lowerarm02", "wrist")]
+    + ["neck01", "neck02", "neck03", "head"]
+)
+HAND_BONES: dict[str, tuple[str, ...]] = {
+    s: tuple(
+        [f"finger1-{i}.{s}" for i in (1, 2, 3)]
+        + [f"metacarpal{k}.{s}" for k in (1, 2, 3, 4)]
+        + [f"finger{f}-{i}.{s}" for f in (2, 3, 4, 5) for i in (1, 2, 3)]
+    )
+    for s in _SIDES
+}
+EYE_BONES = ("eye.L", "eye.R")
+
+
+@dataclass
+class BodyParams:
+    transl: torch.Tensor
+    global_orient: torch.Tensor
+    body_pose: torch.Tensor
+    left_hand: torch.Tensor
+    right_hand: torch.Tensor
+    eyes: torch.Tensor
+    phenotype: torch.Tensor
+
+    @property
+    def batch_size(self) -> int:
+        return self.transl.shape[0]
+
+    @classmethod
+    def zeros(cls, batch_size: int = 1, device="cpu", dtype=torch.float32) -> "BodyParams":
+        z = lambda *s: torch.zeros(batch_size, *s, device=device, dtype=dtype)  # noqa: E731
+        eye6 = matrix_to_rot6d(torch.eye(3, device=device, dtype=dtype)).expand(batch_size, 6).clone()
+        return cls(z(3), eye6, z(len(BODY_BONES), 3), z(19, 3), z(19, 3), z(2, 3),
+                   torch.full((batch_size, 6), 0.5, device=device, dtype=dtype))
+
+    def tensors(self) -> dict[str, torch.Tensor]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    def detach(self) -> "BodyParams":
+        return BodyParams(**{k: v.detach().clone() for k, v in self.tensors().items()})
+
+    def requires_grad_(self, names: Optional[Sequence[str]] = None) -> "BodyParams":
+        for k, v in self.tensors().items():
+            v.requires_grad_(names is None or k in names)
+        return self
+
+    def to(self, device) -> "BodyParams":
+        return BodyParams(**{k: v.to(device) for k, v in self.tensors().items()})
+
+    def index(self, idx) -> "BodyParams":
+        return BodyParams(**{k: v[idx] for k, v in self.tensors().items()})
+
+    def expand(self, batch_size: int) -> "BodyParams":
+        return BodyParams(**{k: v.expand(batch_size, *v.shape[1:]).clone() for k, v in self.tensors().items()})
+
+    @staticmethod
+    def cat(items: Sequence["BodyParams"]) -> "BodyParams":
+        return BodyParams(**{f.name: torch.cat([getattr(p, f.name) for p in items]) for f in fields(BodyParams)})
+
+    def numpy(self) -> dict[str, np.ndarray]:
+        return {k: v.detach().cpu().numpy() for k, v in self.tensors().items()}
+
+    @classmethod
+    def from_numpy(cls, d: dict, device="cpu") -> "BodyParams":
+        return cls(**{f.name: torch.as_tensor(np.asarray(d[f.name]), dtype=torch.float32, device=device)
+                      for f in fields(cls)})
+
+    def replace(self, **kw) -> "BodyParams":
+        return replace(self, **kw)
+
+
+@dataclass
+class BodyOutput:
+    vertices: torch.Tensor  # (B, Vs, 3) the requested vertices (all V when vertex_ids is None)
+    joints: torch.Tensor  # (B, J, 3) bone heads
+    markers: Optional[torch.Tensor]  # (B, N, 3) or None
+    bone_poses: torch.Tensor  # (B, J, 4, 4) posed bone frames in the world
+    bone_transforms: torch.Tensor  # (B, J, 4, 4) skinning transforms (posed @ rest^-1)
+
+
+@functools.lru_cache(maxsize=4)
+def _anny(device_str: str):
+    import anny  # noqa: deferred: a minute on the very first build, then cached in ~/.cache/anny
+
+    model = anny.Anny(pose_parameterization="local-bone", skinning_method="lbs").to(torch.float32)
+    return model.to(device_str).eval()
+
+
+class BodyModel(torch.nn.Module):
+    """Batched, differentiable Anny (float32, any device). See module docstring."""
+
+    def __init__(self, device: str | torch.device = "cpu"):
+        super().__init__()
+        self.anny = _anny(str(torch.device(device)))
+        m = self.anny
+        labels = list(m.bone_labels)
+        self.bone_labels = labels
+        self.bone_parents = [int(p) for p in m.bone_parents]
+        idx = lambda names: torch.tensor([labels.index(n) for n in names], dtype=torch.long)  # noqa: E731
+        self.register_buffer("body_idx", idx(BODY_BONES), persistent=False)
+        self.register_buffer("lhand_idx", idx(HAND_BONES["L"]), persistent=False)
+        self.register_buffer("rhand_idx", idx(HAND_BONES["R"]), persistent=False)
+        self.register_buffer("eye_idx", idx(EYE_BONES), persistent=False)
+        self.register_buffer("faces", m.get_triangular_faces().to(torch.long), persistent=False)
+        # Dense (V, J) skinning weights: one matmul blends the bone transforms for any vertex subset.
+        W = torch.zeros(m.template_vertices.shape[0], len(labels), dtype=torch.float32)
+        W.scatter_add_(1, m.vertex_bone_indices.long().cpu(), m.vertex_bone_weights.float().cpu())
+        self.register_buffer("skin_weights", W, persistent=False)
+        self.to(device)
+
+    # --- sizes -----------------------------------------------------------------
+    @property
+    def num_vertices(self) -> int:
+        return self.skin_weights.shape[0]
+
+    @property
+    def num_joints(self) -> int:
+        return len(self.bone_labels)
+
+    @property
+    def device(self) -> torch.device:
+        return self.skin_weights.device
+
+    def joint_index(self, name: str) -> int:
+        return self.bone_labels.index(name)
+
+    # --- pieces ----------------------------------------------------------------
+    def blend_coeffs(self, phenotype: torch.Tensor) -> torch.Tensor:
+        """(B, 6) phenotype in [0, 1] -> (B, K) Anny blendshape coefficients."""
+        m = self.anny
+        p = phenotype.clamp(0.0, 1.0)
+        B = p.shape[0]
+        lc = p.new_zeros(B, len(m.local_change_labels))
+        fa = p.new_zeros(B, len(m.facial_action_labels))
+        return m._get_phenotype_blendshape_coefficients(p, lc, fa)
+
+    def rest_bones(self, coeffs: torch.Tensor) -> torch.Tensor:
+        """(B, K) -> rest bone poses (B, J, 4, 4), without touching the vertices."""
+        import roma
+
+        m = self.anny
+        heads = m.template_bone_heads[None] + torch.einsum("bk,kjc->bjc", coeffs, m.bone_heads_blendshapes)
+        M = m.bone_template_orientation_matrices[None] + torch.einsum("ba,akij->bkij", coeffs,
+                                                                       m.bone_orientation_blendshapes)
+        R = roma.special_procrustes(M)
+        if m.rest_orientation_refiner is not None:
+            R = m.rest_orientation_refiner(R, heads)
+        P = roma.Rigid(linear=R, translation=heads).to_homogeneous()
+        if m.root_identity_orientation:
+            P = P.clone()
+            P[:, 0, :3, :3] = torch.eye(3, dtype=P.dtype, device=P.device)
+        return P
+
+    def rest_vertices(self, coeffs: torch.Tensor, vertex_ids: Optional[torch.Tensor] = None) -> torch.Tensor:
+        """(B, K) -> rest-pose vertices (B, Vs, 3) for the given rows only."""
+        m = self.anny
+        if vertex_ids is None:
+            return m.template_vertices[None] + torch.einsum("bk,kvc->bvc", coeffs, m.blendshapes)
+        return m.template_vertices[vertex_ids][None] + torch.einsum(
+            "bk,kvc->bvc", coeffs, m.blendshapes[:, vertex_ids])
+
+    def delta_transforms(self, p: BodyParams) -> torch.Tensor:
+        """BodyParams -> (B, J, 4, 4) Anny 'local-bone' deltas (root: its world pose)."""
+        B = p.batch_size
+        J = self.num_joints
+        R = torch.eye(3, dtype=p.transl.dtype, device=p.transl.device).repeat(B, J, 1, 1)
+        R[:, 0] = rot6d_to_matrix(p.global_orient)
+        R[:, self.body_idx] = axis_angle_to_matrix(p.body_pose)
+        R[:, self.lhand_idx] = axis_angle_to_matrix(p.left_hand)
+        R[:, self.rhand_idx] = axis_angle_to_matrix(p.right_hand)
+        R[:, self.eye_idx] = axis_angle_to_matrix(p.eyes)
+        D = torch.zeros(B, J, 4, 4, dtype=R.dtype, device=R.device)
+        D[..., :3, :3] = R
+        D[:, 0, :3, 3] = p.transl
+        D[..., 3, 3] = 1.0
+        return D
+
+    def pose(self, p: BodyParams, coeffs: Optional[torch.Tensor] = None):
+        """-> (skinning transforms (B, J, 4, 4), posed bone poses (B, J, 4, 4), coeffs)."""
+        from anny.utils import kinematics
+
+        m = self.anny
+        if coeffs is None:
+            coeffs = self.blend_coeffs(p.phenotype)
+        rest = self.rest_bones(coeffs)
+        D = self.delta_transforms(p)
+        rest = rest.expand(D.shape[0], -1, -1, -1)
+        T, W = kinematics.forward_kinematic((m.kinematic_chain_levels, m.kinematic_chain_indices), rest, D,
+                                            "local-bone", m.reference_bone_orientations)
+        return T, W, coeffs
+
+    def skin(self, T: torch.Tensor, rest_v: torch.Tensor, vertex_ids: Optional[torch.Tensor]) -> torch.Tensor:
+        """Linear blend skinning of (B, Vs, 3) rest vertices with (B, J, 4, 4) transforms."""
+        Wv = self.skin_weights if vertex_ids is None else self.skin_weights[vertex_ids]
+        A = torch.einsum("vj,bjrc->bvrc", Wv, T[:, :, :3, :])  # (B, Vs, 3, 4)
+        return (A[..., :3] @ rest_v[..., None]).squeeze(-1) + A[..., 3]
+
+    # --- forward ---------------------------------------------------------------
+    def forward(self, params: BodyParams, vertex_ids: Optional[torch.Tensor] = None,
+                marker_ids: Optional[torch.Tensor] = None, full: bool = False) -> BodyOutput:
+        """Evaluate the body.
+
+        vertex_ids: (Vs,) long, rows to evaluate (None: all vertices when `full`, else none).
+        marker_ids: (N,) long marker vertex ids, evaluated in the same pass.
+        """
+        T, W, coeffs = self.pose(params)
+        parts = []
+        if vertex_ids is not None:
+            parts.append(vertex_ids.to(self.device))
+        elif full:
+            parts.append(torch.arange(self.num_vertices, device=self.device))
+        if marker_ids is not None:
+            parts.append(marker_ids.to(self.device))
+        verts = markers = None
+        if parts:
+            ids = torch.cat(parts)
+            use_all = full and vertex_ids is None and marker_ids is None
+            rv = self.rest_vertices(coeffs, None if use_all else ids)
+            if rv.shape[0] != T.shape[0]:
+                rv = rv.expand(T.shape[0], -1, -1)
+            v = self.skin(T, rv, None if use_all else ids)
+            n_m = 0 if marker_ids is None else marker_ids.numel()
+            if n_m:
+                verts, markers = v[:, : v.shape[1] - n_m], v[:, v.shape[1] - n_m:]
+            else:
+                verts = v
+        if verts is None:
+            verts = T.new_zeros(T.shape[0], 0, 3)
+        return BodyOutput(vertices=verts, joints=W[..., :3, 3], markers=markers, bone_poses=W, bone_transforms=T)
+
+    def vertices(self, params: BodyParams) -> torch.Tensor:
+        """(B, V, 3) all vertices."""
+        return self.forward(params, full=True).vertices
+
+    def rest_model(self, phenotype: torch.Tensor):
+        """(B, 6) -> (rest vertices (B, V, 3), rest bone poses (B, J, 4, 4)) for export (bind pose)."""
+        c = self.blend_coeffs(phenotype)
+        return self.rest_vertices(c), self.rest_bones(c)
+
+    @torch.no_grad()
+    def standing_height(self, phenotype: torch.Tensor) -> torch.Tensor:
+        """(B, 6) -> (B,) root height that puts the rest-pose soles on z = 0."""
+        p = BodyParams.zeros(phenotype.shape[0], device=phenotype.device).replace(phenotype=phenotype)
+        v = self.vertices(p)
+        return -v[..., 2].min(dim=1).values
+
+
+def default_body(device="cpu") -> BodyModel:
+    """A shared BodyModel per device (the Anny data is loaded once per process)."""
+    return _default_body(str(torch.device(device)))
+
+
+@functools.lru_cache(maxsize=4)
+def _default_body(device: str) -> BodyModel:
+    return BodyModel(device)
