@@ -1,0 +1,94 @@
+"""BodyModel: shapes, dtypes, agreement with Anny, subset evaluation, gradients."""
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from saga.body import BODY_BONES, HAND_BONES, BodyModel, BodyParams
+from saga.body.rotations import axis_angle_to_matrix, matrix_to_rot6d, rot6d_to_matrix
+
+
+@pytest.fixture(scope="module")
+def bm():
+    return BodyModel()
+
+
+def _random_params(B, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    p = BodyParams.zeros(B)
+    p.body_pose = 0.2 * torch.randn(B, len(BODY_BONES), 3, generator=g)
+    p.right_hand = 0.3 * torch.randn(B, 19, 3, generator=g)
+    p.left_hand = 0.3 * torch.randn(B, 19, 3, generator=g)
+    p.transl = torch.randn(B, 3, generator=g)
+    p.phenotype = torch.rand(B, 6, generator=g)
+    R = axis_angle_to_matrix(torch.randn(B, 3, generator=g))
+    p.global_orient = matrix_to_rot6d(R)
+    return p
+
+
+def test_shapes_and_dtypes(bm):
+    p = _random_params(3)
+    out = bm(p, full=True, marker_ids=torch.tensor([0, 10, 20]))
+    assert out.vertices.shape == (3, bm.num_vertices, 3)
+    assert out.joints.shape == (3, 104, 3)
+    assert out.markers.shape == (3, 3, 3)
+    for t in (out.vertices, out.joints, out.markers):
+        assert t.dtype == torch.float32 and torch.isfinite(t).all()
+    assert bm.faces.shape[1] == 3 and int(bm.faces.max()) < bm.num_vertices
+
+
+def test_matches_anny_forward(bm):
+    p = _random_params(2, seed=1)
+    ref = bm.anny(pose_parameters=bm.delta_transforms(p), phenotype_kwargs=p.phenotype.clamp(0, 1),
+                  pose_parameterization="local-bone")
+    out = bm(p, full=True)
+    assert torch.allclose(ref["vertices"], out.vertices, atol=1e-5)
+
+
+def test_subset_equals_full(bm):
+    p = _random_params(2, seed=2)
+    full = bm(p, full=True).vertices
+    ids = torch.randperm(bm.num_vertices, generator=torch.Generator().manual_seed(0))[:500]
+    mids = torch.tensor([3, 7, 11])
+    sub = bm(p, vertex_ids=ids, marker_ids=mids)
+    assert torch.allclose(sub.vertices, full[:, ids], atol=1e-6)
+    assert torch.allclose(sub.markers, full[:, mids], atol=1e-6)
+
+
+def test_gradients_reach_every_group(bm):
+    p = _random_params(2, seed=3).requires_grad_()
+    ids = torch.cat([torch.arange(0, bm.num_vertices, 50)])
+    # hand vertices: those mostly skinned to right-hand finger bones
+    hand_bone_ids = [bm.joint_index(n) for n in HAND_BONES["R"] + HAND_BONES["L"] + ("eye.L", "eye.R")]
+    hand_v = torch.nonzero(bm.skin_weights[:, hand_bone_ids].sum(1) > 0.5).squeeze(1)
+    out = bm(p, vertex_ids=torch.cat([ids, hand_v]))
+    (out.vertices ** 2).sum().backward()
+    for name, t in p.tensors().items():
+        assert t.grad is not None and torch.isfinite(t.grad).all(), name
+        assert t.grad.abs().sum() > 0, f"no gradient reaches {name}"
+
+
+def test_rot6d_roundtrip():
+    R = axis_angle_to_matrix(torch.randn(10, 3))
+    assert torch.allclose(rot6d_to_matrix(matrix_to_rot6d(R)), R, atol=1e-5)
+    assert torch.allclose(R @ R.transpose(-1, -2), torch.eye(3).expand(10, 3, 3), atol=1e-5)
+
+
+def test_zero_pose_is_rest_and_standing(bm):
+    p = BodyParams.zeros(1)
+    h = bm.standing_height(p.phenotype)
+    p.transl[:, 2] = h
+    v = bm.vertices(p)[0]
+    assert abs(float(v[:, 2].min())) < 1e-5
+    assert 1.4 < float(v[:, 2].max()) < 2.0  # a standing adult
+    # faces -y: the toes are in front (negative y) of the heels
+    feet = v[v[:, 2] < 0.03]
+    assert float(feet[:, 1].min()) < -0.1
+
+
+def test_cli_help_and_version():
+    r = subprocess.run([sys.executable, "-m", "synth", "--help"], capture_output=True, text=True)
+    assert r.returncode == 0 and "generate" in r.stdout
+    r = subprocess.run([sys.executable, "-m", "synth", "--version"], capture_output=True, text=True)
+    assert r.returncode == 0 and "synth" in r.stdout
