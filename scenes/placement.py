@@ -1,0 +1,152 @@
+"""Object placement (SAGA Sec. 5 setup) and body-shape sampling.
+
+Paper: objects "in front of the human at different heights (0.5m--1.7m) with
+various orientations (0--360 deg around the gravity axis) and different distances
+from start point to objects (5cm--1.1m)". Here, each drawn from one seeded
+numpy Generator, in this order:
+- height h ~ U(0.5, 1.7) m: z of the object's canonical origin (its bbox centre)
+  above the ground, i.e. SAGA's object height t_O;
+- yaw ~ U(0, 2 pi) about +z, applied to the canonical frame;
+- distance d ~ U(0.05, 1.1) m: horizontal distance from the body's start position
+  to the object origin;
+- bearing b ~ U(-60, 60) deg: angle between the body's facing direction and the
+  direction to the object, counter-clockwise about +z positive.
+The body starts at `start_xy` facing `facing` (default: origin, -y, Anny's rest frame).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+import numpy as np
+import trimesh
+
+PHENOTYPE_NAMES = ("gender", "age", "muscle", "weight", "height", "proportions")
+# Adult ranges in Anny's [0, 1] phenotype space. Age anchors are linspace(-1/3, 1, 5) over
+# (newborn, baby, child, young, old): child = 1/3, young (~25 y) = 2/3, old (~90 y) = 1,
+# so 0.62..0.9 is roughly 20..70 years. gender: 0 male, 1 female.
+PHENOTYPE_RANGES = {
+    "gender": (0.0, 1.0),
+    "age": (0.62, 0.9),
+    "muscle": (0.25, 0.75),
+    "weight": (0.25, 0.75),
+    "height": (0.15, 0.85),
+    "proportions": (0.3, 0.7),
+}
+
+
+def sample_phenotype(rng: np.random.Generator) -> np.ndarray:
+    """(6,) float32 Anny phenotype [gender, age, muscle, weight, height, proportions], adults."""
+    lo = np.array([PHENOTYPE_RANGES[k][0] for k in PHENOTYPE_NAMES])
+    hi = np.array([PHENOTYPE_RANGES[k][1] for k in PHENOTYPE_NAMES])
+    return rng.uniform(lo, hi).astype(np.float32)
+
+
+@dataclass
+class Support:
+    """What the object rests on: a box pedestal or a table, z up, standing on the ground."""
+    kind: str  # "pedestal" or "table"
+    mesh: trimesh.Trimesh  # in its own frame (origin at the centre of its footprint, z = 0 on the ground)
+    transform: np.ndarray  # (4, 4) float64 support-to-world
+    top_z: float  # height of the top surface, metres
+
+    def world_mesh(self) -> trimesh.Trimesh:
+        return self.mesh.copy().apply_transform(self.transform)
+
+
+@dataclass
+class Placement:
+    transform: np.ndarray  # (4, 4) float64 object canonical frame -> world
+    height: float  # z of the object origin, metres
+    yaw: float  # radians about +z, in [0, 2 pi)
+    distance: float  # horizontal distance start -> object origin, metres
+    bearing: float  # radians from the facing direction, counter-clockwise positive
+    position: np.ndarray  # (3,) float64 world position of the object origin
+    support: Optional[Support]
+    support_near_start: bool = False  # the support's footprint comes within `body_radius` of the start position
+
+    def to_json(self) -> dict:
+        return {
+            "height": self.height, "yaw_deg": float(np.degrees(self.yaw)), "distance": self.distance,
+            "bearing_deg": float(np.degrees(self.bearing)), "position": [float(x) for x in self.position],
+            "transform": np.asarray(self.transform).tolist(),
+            "support": None if self.support is None else {"kind": self.support.kind, "top_z": self.support.top_z},
+        }
+
+
+def make_support(footprint_xy: np.ndarray, top_z: float, kind: str = "pedestal",
+                 margin: float = 0.02, min_side: float = 0.08) -> Support:
+    """A support whose top is at top_z and covers the object's footprint.
+
+    footprint_xy: (N, 2) world xy of the object's points (e.g. its vertices).
+    pedestal: one box column, footprint's bounding box + margin (at least min_side).
+    table: a 0.03 m top slab at least 0.4 m square on a central 0.06 m leg.
+    """
+    lo, hi = footprint_xy.min(0), footprint_xy.max(0)
+    centre = 0.5 * (lo + hi)
+    size = np.maximum(hi - lo + 2 * margin, min_side)
+    if top_z <= 0.005:
+        raise ValueError(f"support top at {top_z:.3f} m: object too close to the ground for a support")
+    if kind == "pedestal":
+        mesh = trimesh.creation.box(extents=(size[0], size[1], top_z),
+                                    transform=trimesh.transformations.translation_matrix([0, 0, top_z / 2]))
+    elif kind == "table":
+        size = np.maximum(size, 0.4)
+        slab = min(0.03, top_z / 2)
+        top = trimesh.creation.box(extents=(size[0], size[1], slab),
+                                   transform=trimesh.transformations.translation_matrix([0, 0, top_z - slab / 2]))
+        leg = trimesh.creation.box(extents=(0.06, 0.06, top_z - slab + 1e-3),
+                                   transform=trimesh.transformations.translation_matrix([0, 0, (top_z - slab) / 2]))
+        mesh = trimesh.boolean.union([top, leg], engine="manifold")
+    else:
+        raise ValueError(f"unknown support kind {kind!r} (pedestal, table)")
+    T = np.eye(4)
+    T[:2, 3] = centre
+    return Support(kind=kind, mesh=mesh, transform=T, top_z=float(top_z))
+
+
+def yaw_matrix(yaw: float) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+
+
+def sample_placement(
+    rng: np.random.Generator,
+    obj,
+    start_xy: Sequence[float] = (0.0, 0.0),
+    facing: Sequence[float] = (0.0, -1.0),
+    height_range: tuple[float, float] = (0.5, 1.7),
+    distance_range: tuple[float, float] = (0.05, 1.1),
+    max_bearing_deg: float = 60.0,
+    support: Optional[str] = "pedestal",
+    support_gap: float = 0.002,
+    body_radius: float = 0.25,
+) -> Placement:
+    """Draw one object placement as in the paper (see module docstring).
+
+    obj: a SceneObject (uses .vertices (V, 3) and .height_offset). support: "pedestal",
+    "table" or None; its top sits support_gap below the object's lowest point.
+    """
+    height = float(rng.uniform(*height_range))
+    yaw = float(rng.uniform(0.0, 2 * np.pi))
+    distance = float(rng.uniform(*distance_range))
+    bearing = float(np.radians(rng.uniform(-max_bearing_deg, max_bearing_deg)))
+    f = np.asarray(facing, dtype=np.float64)[:2]
+    f = f / np.linalg.norm(f)
+    direction = yaw_matrix(bearing)[:2, :2] @ f
+    start = np.asarray(start_xy, dtype=np.float64)
+    position = np.array([*(start + distance * direction), height])
+    T = np.eye(4)
+    T[:3, :3] = yaw_matrix(yaw)
+    T[:3, 3] = position
+    sup = None
+    near = False
+    if support is not None:
+        world_xy = np.asarray(obj.vertices, dtype=np.float64)[:, :2] @ T[:2, :2].T + position[:2]
+        sup = make_support(world_xy, height - obj.height_offset - support_gap, kind=support)
+        lo = sup.mesh.bounds[0, :2] + sup.transform[:2, 3]
+        hi = sup.mesh.bounds[1, :2] + sup.transform[:2, 3]
+        gap = np.maximum(np.maximum(lo - start, start - hi), 0.0)  # distance from start to the footprint box
+        near = bool(np.linalg.norm(gap) < body_radius)
+    return Placement(transform=T, height=height, yaw=yaw, distance=distance, bearing=bearing,
+                     position=position, support=sup, support_near_start=near)
