@@ -51,11 +51,11 @@ def object_labels_to_vertices(obj: SceneObject, labels: dict, vertices: np.ndarr
     for k, lab in (labels or {}).items():
         a = np.asarray(lab, dtype=np.float32)
         n = a.shape[-1]
-        if n == len(vertices) and (n != len(obj.points) or vertices is obj.vertices):
+        if n == len(obj.points):  # points first: SAGA's contact maps live on the 2048 points
+            src = obj.points
+        elif n == len(vertices):
             out[k] = a
             continue
-        if n == len(obj.points):
-            src = obj.points
         elif n == len(obj.vertices):
             src = obj.vertices
         else:

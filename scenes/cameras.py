@@ -133,7 +133,7 @@ def third_person_camera(rng: np.random.Generator, targets: np.ndarray, width: in
     dist = radius / np.sin(half)
     az0 = np.radians(rng.uniform(*azimuth_deg))
     el = np.radians(rng.uniform(*elevation_deg))
-    az = az0 + (np.radians(orbit_deg) * np.arange(T) / max(T - 1, 1) if orbit else np.zeros(T))
+    az = az0 + (np.radians(orbit_deg) * np.arange(T) / T if orbit else np.zeros(T))  # / T: a 360 deg orbit loops
     eye = centre + dist * np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.full(T, np.sin(el))], 1)
     E = look_at(eye, np.broadcast_to(centre, eye.shape))
     return Camera(name=name, width=width, height=height, K=K, world_to_cam=E,

@@ -171,7 +171,9 @@ def object_from_mesh(
     if len(geo.faces) == 0 or geo.area <= 0:
         raise ObjectError(source, "degenerate mesh (all triangles have zero area)")
     try:
-        hull_volume = float(geo.convex_hull.volume)
+        with np.errstate(all="ignore"), _warnings.catch_warnings():
+            _warnings.simplefilter("ignore")  # a flat hull's centre of mass divides by zero
+            hull_volume = float(geo.convex_hull.volume)
     except Exception:  # qhull fails on flat input
         hull_volume = 0.0
     if hull_volume < MIN_HULL_VOLUME_M3:

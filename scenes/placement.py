@@ -95,8 +95,9 @@ def make_support(footprint_xy: np.ndarray, top_z: float, kind: str = "pedestal",
         slab = min(0.03, top_z / 2)
         top = trimesh.creation.box(extents=(size[0], size[1], slab),
                                    transform=trimesh.transformations.translation_matrix([0, 0, top_z - slab / 2]))
-        leg = trimesh.creation.box(extents=(0.06, 0.06, top_z - slab + 1e-3),
-                                   transform=trimesh.transformations.translation_matrix([0, 0, (top_z - slab) / 2]))
+        leg_h = top_z - slab + 1e-3  # 1 mm into the slab so the union is one solid
+        leg = trimesh.creation.box(extents=(0.06, 0.06, leg_h),
+                                   transform=trimesh.transformations.translation_matrix([0, 0, leg_h / 2]))
         mesh = trimesh.boolean.union([top, leg], engine="manifold")
     else:
         raise ValueError(f"unknown support kind {kind!r} (pedestal, table)")
