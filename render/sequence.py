@@ -1,0 +1,166 @@
+"""Render one AnimatedScene into a sequence directory:
+
+    frames/<camera>/<frame:04d>.exr   multi-layer: R G B (linear), depth.Z (planar, m; 0 = no hit),
+                                      normal.X/Y/Z (world), segmentation (SEGMENT_IDS), contact.object, contact.body
+    rgb/<camera>/<frame:04d>.png      sRGB 8-bit
+    contact/<view:04d>.png            turntable of the object coloured by contact probability (if it has labels)
+    annotations.json                  cameras, keypoints 2D/3D/visibility, segmentation ids, contact summary, object pose
+"""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Optional, Sequence
+
+import numpy as np
+
+from render.exr import CHANNELS, write_frame_exr
+from render.mitsuba_renderer import Renderer
+from scenes.scene import SEGMENT_IDS, AnimatedScene
+
+DEFAULT_RESOLUTION = (320, 240)
+DEFAULT_SPP = 16
+FORMAT = "saga-synth-render/1"
+
+
+def to_srgb8(rgb: np.ndarray) -> np.ndarray:
+    """(H, W, 3) linear float -> sRGB uint8 (Mitsuba's own conversion)."""
+    import mitsuba as mi
+
+    bmp = mi.Bitmap(np.ascontiguousarray(rgb, dtype=np.float32))
+    return np.array(bmp.convert(mi.Bitmap.PixelFormat.RGB, mi.Struct.Type.UInt8, srgb_gamma=True))
+
+
+def keypoint_visibility(uv: np.ndarray, z: np.ndarray, depth: np.ndarray, tolerance: float) -> np.ndarray:
+    """(K,) bool: in front of the camera, inside the image and not behind the depth map
+    by more than `tolerance` metres at its pixel (background pixels do not occlude)."""
+    H, W = depth.shape
+    inside = (z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
+    vis = np.zeros(len(z), bool)
+    i = np.nonzero(inside)[0]
+    d = depth[uv[i, 1].astype(int), uv[i, 0].astype(int)]
+    vis[i] = (d <= 0) | (z[i] <= d + tolerance)
+    return vis
+
+
+def render_sequence(scene: AnimatedScene, out_dir, cameras: Optional[Sequence[str]] = None,
+                    resolution: tuple[int, int] = DEFAULT_RESOLUTION, spp: int = DEFAULT_SPP, seed: int = 0,
+                    progress: bool = True, frames: Optional[Sequence[int]] = None,
+                    keypoint_tolerance: float | dict[str, float] = 0.02, contact_view: bool = True,
+                    variant: Optional[str] = None) -> dict:
+    """Render RGB + labels for every frame and camera into out_dir; returns timings in seconds.
+
+    keypoint_tolerance: occlusion tolerance in metres, or per keypoint track name
+    (points inside the body, e.g. joints, need a larger one than surface markers).
+    """
+    t_start = time.perf_counter()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    r = Renderer(scene, resolution=resolution, spp=spp, seed=seed, cameras=cameras, variant=variant)
+    cams = [c.name for c in r.cameras]
+    frame_ids = list(range(scene.num_frames)) if frames is None else [int(f) for f in frames]
+    timings = {"build_s": time.perf_counter() - t_start, "update_s": 0.0, "rgb_s": 0.0, "labels_s": 0.0,
+               "write_s": 0.0}
+    W, H = r.width, r.height
+    kp_ann = {name: {"names": list(names), "world": np.asarray(pos, np.float32)[frame_ids].round(5).tolist(),
+                     "cameras": {c: {"uv": [], "depth": [], "visible": []} for c in cams}}
+              for name, (pos, names) in scene.keypoints.items()}
+    pix_counts = {c: {"object": [], "body": []} for c in cams}
+    body_ids = [SEGMENT_IDS[s] for s in ("body", "left_hand", "right_hand")]
+
+    it = frame_ids
+    if progress:
+        from tqdm import tqdm
+        it = tqdm(frame_ids, desc=f"render {out.name}", unit="frame")
+    for t in it:
+        t0 = time.perf_counter()
+        r.set_frame(t)
+        timings["update_s"] += time.perf_counter() - t0
+        for c in cams:
+            t0 = time.perf_counter()
+            rgb = r.rgb(c)
+            t1 = time.perf_counter()
+            lab = r.labels(c)
+            t2 = time.perf_counter()
+            write_frame_exr(out / "frames" / c / f"{t:04d}.exr", rgb, lab)
+            png = out / "rgb" / c / f"{t:04d}.png"
+            png.parent.mkdir(parents=True, exist_ok=True)
+            from PIL import Image
+            Image.fromarray(to_srgb8(rgb)).save(png)
+            timings["rgb_s"] += t1 - t0
+            timings["labels_s"] += t2 - t1
+            timings["write_s"] += time.perf_counter() - t2
+            cam = scene.camera(c)
+            K = r.K[c]
+            for name, (pos, _) in scene.keypoints.items():
+                P = np.asarray(pos[t], np.float64)
+                M = cam.world_to_cam[t]
+                pc = P @ M[:3, :3].T + M[:3, 3]
+                z = pc[:, 2]
+                uv = (pc[:, :2] / np.where(np.abs(z) < 1e-9, 1e-9, z)[:, None]) @ K[:2, :2].T + K[:2, 2]
+                tol = keypoint_tolerance.get(name, 0.02) if isinstance(keypoint_tolerance, dict) else keypoint_tolerance
+                vis = keypoint_visibility(uv, z, lab["depth"], tol)
+                a = kp_ann[name]["cameras"][c]
+                a["uv"].append(uv.round(3).tolist())
+                a["depth"].append(z.round(5).tolist())
+                a["visible"].append(vis.tolist())
+            pix_counts[c]["object"].append(int((lab["contact_object"] > 0.5).sum()))
+            pix_counts[c]["body"].append(int((lab["contact_body"] > 0.5).sum()))
+    t0 = time.perf_counter()
+    ann = {
+        "format": FORMAT,
+        "fps": scene.fps, "num_frames": scene.num_frames, "frames": frame_ids,
+        "width": W, "height": H, "spp": r.spp, "seed": seed, "variant": r.variant,
+        "exr_channels": CHANNELS,
+        "depth": "planar depth along the optical axis in metres, 0 where no surface",
+        "segmentation_ids": dict(SEGMENT_IDS),
+        "cameras": {c: {"width": W, "height": H, "convention": "opencv (x right, y down, z forward)",
+                        "K": r.K[c].tolist(),
+                        "world_to_cam": np.asarray(scene.camera(c).world_to_cam)[frame_ids].tolist()} for c in cams},
+        "keypoints": kp_ann,
+        "object_pose": _object_poses(scene, frame_ids),
+        "contact": _contact_summary(scene, frame_ids, pix_counts),
+        "metadata": scene.metadata,
+    }
+    (out / "annotations.json").write_text(json.dumps(ann))
+    timings["write_s"] += time.perf_counter() - t0
+    if contact_view:
+        from render.contact_view import render_contact_view
+        t0 = time.perf_counter()
+        if render_contact_view(scene, out / "contact", variant=variant):
+            timings["contact_view_s"] = time.perf_counter() - t0
+    timings["total_s"] = time.perf_counter() - t_start
+    timings["frames"] = len(frame_ids)
+    timings["cameras"] = len(cams)
+    timings["per_frame_per_camera_s"] = (timings["rgb_s"] + timings["labels_s"] + timings["write_s"]
+                                         + timings["update_s"]) / max(1, len(frame_ids) * len(cams))
+    return timings
+
+
+def _object_poses(scene: AnimatedScene, frame_ids) -> dict:
+    """mesh name -> (T, 4, 4) object-to-world for every mesh with segment 'object'."""
+    out = {}
+    for m in scene.meshes:
+        if m.segment != "object":
+            continue
+        if m.transforms is not None:
+            out[m.name] = np.asarray(m.transforms)[frame_ids].tolist()
+        elif not m.deforming:
+            out[m.name] = [np.eye(4).tolist()] * len(frame_ids)
+    return out
+
+
+def _contact_summary(scene: AnimatedScene, frame_ids, pix_counts) -> dict:
+    summary: dict = {"pixels_above_0.5": pix_counts}
+    for m in scene.meshes:
+        if "contact" not in m.labels:
+            continue
+        per = [m.label("contact", t) for t in frame_ids]
+        summary[m.name] = {
+            "segment": m.segment,
+            "vertices_above_0.5": [int((p > 0.5).sum()) for p in per],
+            "max": [float(p.max(initial=0.0)) for p in per],
+            "mean": [round(float(p.mean()), 5) for p in per],
+        }
+    return summary

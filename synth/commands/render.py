@@ -1,0 +1,82 @@
+"""`synth render SEQ_DIR|OUT`: render sequences (RGB + labels) with Mitsuba 3."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+
+def parse_resolution(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise ValueError(f"--resolution {text!r}: expected WxH, e.g. 320x240") from None
+    if w <= 0 or h <= 0:
+        raise ValueError(f"--resolution {text!r}: sizes must be positive")
+    return w, h
+
+
+def sequence_dirs(path: Path) -> list[Path]:
+    """A sequence dir (has motion.npz) or every OUT/sequences/<id>/ with one."""
+    if (path / "motion.npz").is_file():
+        return [path]
+    seqs = sorted(p for p in (path / "sequences").glob("*") if (p / "motion.npz").is_file())
+    if not seqs:
+        raise FileNotFoundError(f"{path}: neither a sequence directory (motion.npz) nor a run directory "
+                                f"with sequences/<id>/motion.npz")
+    return seqs
+
+
+def load_scene(seq_dir: Path):
+    try:
+        from synth.sequence_io import load_scene as _load
+    except ImportError as exc:
+        raise RuntimeError("synth.sequence_io.load_scene is missing: cannot build a scene from motion.npz "
+                           f"({exc})") from exc
+    return _load(seq_dir)
+
+
+def add_arguments(p) -> None:
+    from render.sequence import DEFAULT_RESOLUTION, DEFAULT_SPP
+
+    p.add_argument("path", type=Path, help="a sequence directory or a run directory (OUT/sequences/*)")
+    p.add_argument("--cameras", default="first,third", help="comma-separated camera names (default first,third)")
+    p.add_argument("--resolution", default="%dx%d" % DEFAULT_RESOLUTION, help="WxH (default %(default)s)")
+    p.add_argument("--spp", type=int, default=DEFAULT_SPP, help="samples per pixel (default %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="base seed; frame t uses seed + t")
+    p.add_argument("--variant", default=None, help="force a Mitsuba variant (default: llvm_ad_rgb, else scalar_rgb)")
+    p.add_argument("--skip-existing", action="store_true", help="skip sequences that already have annotations.json")
+    p.add_argument("--no-video", action="store_true", help="do not encode the per-sequence videos")
+    p.add_argument("--no-contact-view", action="store_true", help="do not render the object contact turntable")
+
+
+def run(args) -> int:
+    from render.sequence import render_sequence
+    from render.video import sequence_videos
+
+    try:
+        res = parse_resolution(args.resolution)
+        seqs = sequence_dirs(args.path)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"synth render: {exc}", file=sys.stderr)
+        return 2
+    cams = [c for c in args.cameras.split(",") if c] or None
+    for seq in seqs:
+        if args.skip_existing and (seq / "annotations.json").is_file():
+            print(f"{seq.name}: already rendered, skipped")
+            continue
+        try:
+            scene = load_scene(seq)
+            have = {c.name for c in scene.cameras}
+            use = [c for c in cams if c in have] if cams else None
+            if cams and not use:
+                raise ValueError(f"{seq}: none of the cameras {cams} exist (scene has {sorted(have)})")
+            t = render_sequence(scene, seq, cameras=use, resolution=res, spp=args.spp, seed=args.seed,
+                                variant=args.variant, contact_view=not args.no_contact_view)
+            if not args.no_video:
+                sequence_videos(seq)
+        except (RuntimeError, ValueError, FileNotFoundError, KeyError) as exc:
+            print(f"synth render: {exc}", file=sys.stderr)
+            return 1
+        print(f"{seq.name}: {t['frames']} frames x {t['cameras']} cameras in {t['total_s']:.1f} s "
+              f"({t['per_frame_per_camera_s']:.2f} s per frame per camera)")
+    return 0

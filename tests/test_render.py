@@ -1,0 +1,201 @@
+"""Tiny Mitsuba renders (64x48, 4 spp) of render.toy.toy_scene: camera convention, label passes, EXR."""
+import json
+
+import numpy as np
+import pytest
+
+from render.camera import intrinsics_from_fov, look_at, pixel_rays
+from render.exr import CHANNELS, read_exr, read_frame_exr
+from render.mitsuba_renderer import Renderer, triangle_segments
+from render.sequence import render_sequence
+from render.toy import BALL_CENTER, BODY_XY, toy_scene
+from scenes.scene import SEGMENT_IDS, MeshTrack
+
+W, H = 64, 48
+BODY_IDS = {SEGMENT_IDS[k] for k in ("body", "left_hand", "right_hand")}
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return toy_scene(num_frames=3, width=W, height=H)
+
+
+@pytest.fixture(scope="module")
+def renderer(scene):
+    return Renderer(scene, resolution=(W, H), spp=4, seed=0)
+
+
+@pytest.fixture(scope="module")
+def seq(scene, tmp_path_factory):
+    out = tmp_path_factory.mktemp("seq")
+    timings = render_sequence(scene, out, resolution=(W, H), spp=4, progress=False, contact_view=False)
+    return out, timings
+
+
+def pixel_of(scene, cam, point, t=0):
+    uv, z = scene.camera(cam).project(np.asarray(point, np.float64)[None], t)
+    return int(uv[0, 1]), int(uv[0, 0]), float(z[0])  # row, col, depth
+
+
+def test_sensor_matches_opencv_projection(renderer, scene):
+    """Mitsuba's sensor ray through the pixel where OpenCV projects a point passes through that point,
+    also with an off-centre principal point."""
+    import mitsuba as mi
+
+    for cam in ("first", "third"):
+        c = scene.camera(cam)
+        uv, _ = c.project(BALL_CENTER[None], 0)
+        ray, _ = renderer._sensors[cam].sample_ray(0.0, 0.5, mi.Point2f(float(uv[0, 0] / W), float(uv[0, 1] / H)),
+                                                    mi.Point2f(0.5, 0.5))
+        o, d = np.array(ray.o).ravel(), np.array(ray.d).ravel()
+        eye = c.cam_to_world[0][:3, 3]  # rays start on the near plane, on the line from the eye
+        to_p = BALL_CENTER - eye
+        np.testing.assert_allclose(d, to_p / np.linalg.norm(to_p), atol=1e-5)
+        np.testing.assert_allclose(np.cross(o - eye, d), 0, atol=1e-5)
+
+    s = toy_scene(1, W, H)
+    K = intrinsics_from_fov(W, H, 50.0)
+    K[0, 2], K[1, 2] = 40.0, 18.0  # off centre
+    s.cameras[1].K = K
+    r = Renderer(s, resolution=(W, H), spp=1)
+    P = np.array([[0.3, -0.1, 0.9], [-0.2, 0.3, 0.2]])
+    uv, _ = s.camera("third").project(P, 0)
+    for p, (u, v) in zip(P, uv):
+        ray, _ = r._sensors["third"].sample_ray(0.0, 0.5, mi.Point2f(float(u / W), float(v / H)), mi.Point2f(0.5, 0.5))
+        d = np.array(ray.d).ravel()
+        eye = s.camera("third").cam_to_world[0][:3, 3]
+        np.testing.assert_allclose(d, (p - eye) / np.linalg.norm(p - eye), atol=1e-5)
+
+
+def test_segmentation_matches_shapes(renderer, scene):
+    renderer.set_frame(0)
+    lab = renderer.labels("third")
+    seg = lab["segmentation"]
+    assert seg.shape == (H, W) and seg.dtype == np.int32
+    r, c, _ = pixel_of(scene, "third", BALL_CENTER)
+    assert seg[r, c] == SEGMENT_IDS["object"]
+    r, c, _ = pixel_of(scene, "third", (0.0, 0.0, 0.4))  # front face of the table
+    assert seg[r, c] == SEGMENT_IDS["support"]
+    r, c, _ = pixel_of(scene, "third", (BODY_XY[0], BODY_XY[1] - 0.18, 1.2))  # upper body, centre
+    assert seg[r, c] == SEGMENT_IDS["body"]
+    assert seg[0, 0] == SEGMENT_IDS["background"] and seg[-1, 0] == SEGMENT_IDS["ground"]
+    assert {SEGMENT_IDS["left_hand"], SEGMENT_IDS["right_hand"]} <= set(np.unique(seg).tolist())
+    # no label pass sees the area light: ground/background only where no mesh
+    assert set(np.unique(seg).tolist()) <= set(SEGMENT_IDS.values())
+    # contact maps only on their own segments
+    assert np.all(lab["contact_object"][seg != SEGMENT_IDS["object"]] == 0)
+    assert np.all(lab["contact_body"][~np.isin(seg, list(BODY_IDS))] == 0)
+    first = renderer.labels("first")  # looks at the ball from the body's side, where its contact is
+    obj = first["segmentation"] == SEGMENT_IDS["object"]
+    assert first["contact_object"][obj].max() > 0.9 and first["contact_object"][obj].min() < 0.1
+    assert np.all(first["contact_object"][~obj] == 0)
+
+
+def test_triangle_segments_majority():
+    m = MeshTrack("m", np.array([[0, 1, 2], [1, 2, 3], [0, 2, 4]], np.int32), np.zeros((5, 3), np.float32),
+                  segment="body", vertex_segments=np.array([6, 6, 4, 4, 5]))
+    assert triangle_segments(m).tolist() == [6, 4, 4]  # [6,6,4] -> 6, [6,4,4] -> 4, three-way tie -> body
+
+
+def test_planar_depth_of_ground_is_analytic(renderer, scene):
+    renderer.set_frame(0)
+    lab = renderer.labels("third")
+    ground = lab["segmentation"] == SEGMENT_IDS["ground"]
+    assert ground.sum() > 100
+    cam = scene.camera("third")
+    o, d, _ = pixel_rays(cam.K, cam.world_to_cam[0], W, H)
+    s = -o[2] / d[:, 2]  # ray parameter where z = 0
+    P = o + s[:, None] * d
+    z_cam = (P @ cam.world_to_cam[0][:3, :3].T + cam.world_to_cam[0][:3, 3])[:, 2].reshape(H, W)
+    np.testing.assert_allclose(lab["depth"][ground], z_cam[ground], rtol=1e-4)
+    # planar depth, not the ray distance (they differ off-axis)
+    assert not np.allclose(lab["depth"][ground], s.reshape(H, W)[ground], rtol=1e-3)
+    np.testing.assert_allclose(lab["normal"][ground], np.tile([0, 0, 1.0], (ground.sum(), 1)), atol=1e-4)
+    assert np.all(lab["depth"][lab["segmentation"] == 0] == 0)
+
+
+def test_rigid_object_moves_between_frames(renderer, scene):
+    """Per-frame updates through mi.traverse: the ball (lifted 5 cm) changes its depth at a fixed pixel."""
+    top = scene.keypoints["markers"][0][:, 1]
+    renderer.set_frame(2)
+    lab2 = renderer.labels("first")
+    r, c, z = pixel_of(scene, "first", top[2], t=2)
+    assert lab2["segmentation"][r, c] == SEGMENT_IDS["object"]
+    renderer.set_frame(0)
+    lab0 = renderer.labels("first")
+    assert not np.array_equal(lab0["depth"], lab2["depth"])
+
+
+def test_rgb_deterministic_and_plausible(renderer):
+    renderer.set_frame(1)
+    a = renderer.rgb("third")
+    b = renderer.rgb("third")
+    np.testing.assert_allclose(a, b, atol=1e-5)  # same seed (splat order may differ in the last bits)
+    renderer.seed += 1
+    try:
+        c = renderer.rgb("third")
+    finally:
+        renderer.seed -= 1
+    assert np.abs(a - c).max() > 1e-3  # another seed, other noise
+    assert a.shape == (H, W, 3) and np.isfinite(a).all() and 0.05 < a.mean() < 2.0
+    lab = renderer.labels("third")
+    obj = lab["segmentation"] == SEGMENT_IDS["object"]
+    assert a[obj][:, 0].mean() > a[obj][:, 2].mean()  # the red ball renders red
+
+
+def test_sequence_outputs(seq, scene):
+    out, timings = seq
+    for cam in ("first", "third"):
+        for t in range(3):
+            assert (out / "frames" / cam / f"{t:04d}.exr").is_file()
+            assert (out / "rgb" / cam / f"{t:04d}.png").is_file()
+    ch = read_exr(out / "frames" / "third" / "0001.exr")
+    assert set(CHANNELS) == set(ch)
+    assert ch["depth.Z"].dtype == np.float32 and ch["depth.Z"].shape == (H, W)
+    fr = read_frame_exr(out / "frames" / "third" / "0001.exr")
+    r = Renderer(scene, resolution=(W, H), spp=4)
+    r.set_frame(1)
+    lab = r.labels("third")
+    np.testing.assert_array_equal(fr["depth"], lab["depth"])
+    np.testing.assert_array_equal(fr["segmentation"], lab["segmentation"])
+    ann = json.loads((out / "annotations.json").read_text())
+    assert ann["segmentation_ids"] == SEGMENT_IDS
+    assert np.allclose(ann["cameras"]["third"]["K"], scene.camera("third").K)
+    assert np.array(ann["cameras"]["first"]["world_to_cam"]).shape == (3, 4, 4)
+    assert np.allclose(ann["object_pose"]["ball"], scene.mesh("ball").transforms)
+    assert ann["contact"]["ball"]["vertices_above_0.5"][0] > 0
+    assert timings["frames"] == 3 and timings["total_s"] > 0
+
+
+def test_keypoints_land_on_expected_segments(seq, scene):
+    out, _ = seq
+    ann = json.loads((out / "annotations.json").read_text())
+    kp = ann["keypoints"]["markers"]
+    assert kp["names"] == ["body_front", "ball_top", "head_top"]
+    for cam, idx, segs in (("third", 0, BODY_IDS), ("first", 1, {SEGMENT_IDS["object"]})):
+        for t in range(3):
+            u, v = kp["cameras"][cam]["uv"][t][idx]
+            assert kp["cameras"][cam]["visible"][t][idx]
+            fr = read_frame_exr(out / "frames" / cam / f"{t:04d}.exr")
+            assert int(fr["segmentation"][int(v), int(u)]) in segs
+            exp_uv, _ = scene.camera(cam).project(np.asarray(scene.keypoints["markers"][0][t, idx:idx + 1], float), t)
+            np.testing.assert_allclose([u, v], exp_uv[0], atol=1e-2)
+
+
+def test_keypoint_occlusion():
+    """A point behind the table (seen from the third camera) is not visible; in front it is."""
+    from render.sequence import keypoint_visibility
+
+    depth = np.full((4, 4), 2.0, np.float32)
+    uv = np.array([[1.5, 1.5], [1.5, 1.5], [9.0, 1.0], [1.0, 1.0]])
+    z = np.array([2.01, 2.5, 1.0, -1.0])
+    assert keypoint_visibility(uv, z, depth, 0.02).tolist() == [True, False, False, False]
+
+
+def test_contact_view(scene, tmp_path):
+    from render.contact_view import contact_colors, render_contact_view
+
+    assert render_contact_view(scene, tmp_path, views=2, resolution=(32, 32), spp=2)
+    assert sorted(p.name for p in tmp_path.glob("*.png")) == ["0000.png", "0001.png"]
+    col = contact_colors(np.array([0.0, 1.0]))
+    assert col.shape == (2, 3) and col[1].sum() > col[0].sum()
