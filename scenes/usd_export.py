@@ -31,6 +31,7 @@ from scenes.scene import AnimatedScene, Camera, Material, MeshTrack, Skeleton
 
 MODES = ("skel", "points")
 FILM_WIDTH_MM = 36.0  # horizontal aperture of every exported camera; focal length follows from K
+METERS_PER_UNIT = 1.0
 # OpenCV camera (x right, y down, z forward) -> USD camera (x right, y up, looks down -z)
 _CV_TO_USD_CAM = np.diag([1.0, -1.0, -1.0, 1.0])
 _HEAT_HOT = np.array([1.0, 0.05, 0.0], np.float32)  # colour of contact probability 1
@@ -152,7 +153,7 @@ class _Writer:
 
     def write(self) -> None:
         s, sc = self.stage, self.scene
-        UsdGeom.SetStageMetersPerUnit(s, 1.0)
+        UsdGeom.SetStageMetersPerUnit(s, METERS_PER_UNIT)
         UsdGeom.SetStageUpAxis(s, UsdGeom.Tokens.z)
         s.SetTimeCodesPerSecond(float(sc.fps))
         s.SetFramesPerSecond(float(sc.fps))
@@ -399,6 +400,13 @@ class _Writer:
             tex.CreateInput("sourceColorSpace", T.Token).Set("sRGB")
             tex.CreateOutput("rgb", T.Float3)
             diffuse.ConnectToSource(tex.ConnectableAPI(), "rgb")
+        elif "contact" in m.labels:  # shade with the contact heat map (displayColor)
+            reader = UsdShade.Shader.Define(self.stage, mat_path.AppendChild("displayColorReader"))
+            reader.CreateIdAttr("UsdPrimvarReader_float3")
+            reader.CreateInput("varname", T.String).Set("displayColor")
+            reader.CreateInput("fallback", T.Float3).Set(Gf.Vec3f(*map(float, m.material.color)))
+            reader.CreateOutput("result", T.Float3)
+            diffuse.ConnectToSource(reader.ConnectableAPI(), "result")
         else:
             diffuse.Set(Gf.Vec3f(*map(float, m.material.color)))
         UsdShade.MaterialBindingAPI.Apply(prim).Bind(mat)
@@ -426,21 +434,24 @@ class _Writer:
 
 
 def usd_camera_intrinsics(K: np.ndarray, width: int, height: int) -> dict[str, float]:
-    """OpenCV K for a width x height image -> UsdGeom.Camera attributes (apertures, focal length in mm).
+    """OpenCV K for a width x height image -> UsdGeom.Camera attributes.
 
-    USD's image window spans [-ap/2 + offset, ap/2 + offset] on the film at distance focalLength; the
-    horizontal aperture is fixed to FILM_WIDTH_MM so that one pixel is FILM_WIDTH_MM / width mm wide.
+    USD gives lens and film values in tenths of a scene unit (so 1 = 100 mm at metersPerUnit 1;
+    Blender reads them that way). USD's image window spans [-ap/2 + offset, ap/2 + offset] on the film
+    at distance focalLength; the horizontal aperture is FILM_WIDTH_MM, so one pixel is
+    FILM_WIDTH_MM / width mm wide and the focal length follows from fx.
     """
     fx, fy, cx, cy = float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2])
+    to_usd = 1.0 / (100.0 * METERS_PER_UNIT)  # mm -> tenths of a scene unit
     focal = fx * FILM_WIDTH_MM / width  # mm
     mm_x, mm_y = focal / fx, focal / fy  # film mm per pixel (differ only for non-square pixels)
     return {
-        "focalLength": focal,
-        "horizontalAperture": width * mm_x,
-        "verticalAperture": height * mm_y,
+        "focalLength": focal * to_usd,
+        "horizontalAperture": width * mm_x * to_usd,
+        "verticalAperture": height * mm_y * to_usd,
         # the principal ray sits at window centre - offset; image v runs down, film y up
-        "horizontalApertureOffset": (width / 2.0 - cx) * mm_x,
-        "verticalApertureOffset": (cy - height / 2.0) * mm_y,
+        "horizontalApertureOffset": (width / 2.0 - cx) * mm_x * to_usd,
+        "verticalApertureOffset": (cy - height / 2.0) * mm_y * to_usd,
     }
 
 

@@ -345,6 +345,10 @@ def test_primvars_match_vertex_counts(chain_files, mode):
     assert color.GetInterpolation() == UsdGeom.Tokens.vertex and color.GetAttr().GetNumTimeSamples() == T
     hot = int(np.argmax(scene.mesh("body").labels["contact"][3]))
     assert np.asarray(color.Get(3))[hot][0] > 0.95  # red where contact is certain
+    mat, _ = UsdShade.MaterialBindingAPI(body.GetPrim()).ComputeBoundMaterial()
+    src = UsdShade.Shader(mat.GetSurfaceOutput().GetConnectedSources()[0][0].source.GetPrim())
+    reader = src.GetInput("diffuseColor").GetConnectedSources()[0][0].source
+    assert UsdShade.Shader(reader.GetPrim()).GetInput("varname").Get() == "displayColor"  # heat map shades the body
     obj = UsdGeom.Mesh(st.GetPrimAtPath("/World/mug_01"))
     oc = UsdGeom.PrimvarsAPI(obj).GetPrimvar("contact")
     assert oc.GetAttr().GetNumTimeSamples() == 0 and len(oc.Get()) == scene.mesh("mug 01").num_vertices()
@@ -403,7 +407,8 @@ def test_camera_round_trip(chain_files):
             uv_usd = np.c_[(ndc[:, 0] + 1) / 2 * cam.width, (1 - ndc[:, 1]) / 2 * cam.height]
             uv_cv, _ = cam.project(pw, t)
             assert np.abs(uv_usd - uv_cv).max() < 1e-3, f"{cam.name}: projection differs"
-        assert ucam.GetHorizontalApertureAttr().Get() == pytest.approx(FILM_WIDTH_MM)
+        # lens and film in tenths of a scene unit (metres): 36 mm -> 0.36
+        assert ucam.GetHorizontalApertureAttr().Get() == pytest.approx(FILM_WIDTH_MM / 100)
         assert np.allclose(np.asarray(ucam.GetPrim().GetAttribute("saga:K").Get()), cam.K)
         assert ucam.GetPrim().GetAttribute("xformOp:transform").GetNumTimeSamples() == scene.num_frames
 
@@ -412,7 +417,8 @@ def test_intrinsics_centred_principal_point_has_no_offset():
     K = np.array([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]])
     a = usd_camera_intrinsics(K, 640, 480)
     assert a["horizontalApertureOffset"] == 0 and a["verticalApertureOffset"] == 0
-    assert a["verticalAperture"] == pytest.approx(FILM_WIDTH_MM * 480 / 640)
+    assert a["verticalAperture"] == pytest.approx(FILM_WIDTH_MM / 100 * 480 / 640)
+    assert a["focalLength"] * 100 == pytest.approx(500 * FILM_WIDTH_MM / 640)  # mm
 
 
 def test_root_metadata_and_foot_contact(chain_files):
