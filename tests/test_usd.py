@@ -464,3 +464,41 @@ def test_bad_input_is_named(tmp_path):
 def test_directory_target(tmp_path):
     assert export_usd(chain_scene(T=2), tmp_path).name == "scene.usdc"
     assert export_usd(chain_scene(T=2), tmp_path, usda=True).name == "scene.usda"
+
+
+# --------------------------------------------------------------------------- CLI
+
+def _fake_run(tmp_path, monkeypatch, n=2):
+    import synth.sequence_io as sio
+    out = tmp_path / "run"
+    for i in range(n):
+        (out / "sequences" / f"seq{i:03d}").mkdir(parents=True)
+        (out / "sequences" / f"seq{i:03d}" / "motion.npz").write_bytes(b"")
+    monkeypatch.setattr(sio, "load_scene", lambda seq_dir: chain_scene(T=5))
+    return out
+
+
+def test_cli_exports_every_sequence(tmp_path, monkeypatch, capsys):
+    from synth.cli import main
+    out = _fake_run(tmp_path, monkeypatch)
+    assert main(["export-usd", str(out), "--validate"]) == 0
+    for i in range(2):
+        f = out / "sequences" / f"seq{i:03d}" / "scene.usdc"
+        assert f.is_file() and Usd.Stage.Open(str(f)).GetPrimAtPath("/World/body_rig").IsA(UsdSkel.Root)
+    assert capsys.readouterr().out.count(" valid") == 2
+    seq = out / "sequences" / "seq001"
+    assert main(["export-usd", str(seq), "--mode", "points", "--usda"]) == 0
+    assert (seq / "scene.usda").read_text().startswith("#usda")
+
+
+def test_cli_errors(tmp_path, monkeypatch, capsys):
+    import sys as _sys
+    import types
+
+    from synth.cli import main
+    assert main(["export-usd", str(tmp_path)]) == 2
+    assert "neither a sequence directory" in capsys.readouterr().err
+    out = _fake_run(tmp_path, monkeypatch, n=1)
+    monkeypatch.setitem(_sys.modules, "synth.sequence_io", types.ModuleType("synth.sequence_io"))
+    assert main(["export-usd", str(out)]) == 1
+    assert "load_scene is missing" in capsys.readouterr().err
