@@ -132,7 +132,6 @@ def banana(n_rings: int = 40, n_sides: int = 20) -> trimesh.Trimesh:
     s = np.linspace(0.0, 1.0, n_rings)
     theta = -arc / 2 + arc * s
     centres = np.stack([arc_r * np.sin(theta), np.zeros_like(s), arc_r * (1 - np.cos(theta))], axis=1)
-    tangents = np.stack([np.cos(theta), np.zeros_like(s), np.sin(theta)], axis=1)
     normals = np.stack([-np.sin(theta), np.zeros_like(s), np.cos(theta)], axis=1)
     binormal = np.array([0.0, 1.0, 0.0])
     radius = 0.018 * np.sin(np.pi * s) ** 0.5  # 0 at the tips
@@ -152,7 +151,6 @@ def banana(n_rings: int = 40, n_sides: int = 20) -> trimesh.Trimesh:
             faces.append([ring(i, j), ring(i + 1, j + 1), ring(i + 1, j)])
     m = trimesh.Trimesh(verts, np.asarray(faces), process=True)
     trimesh.repair.fix_normals(m)
-    del tangents
     return m.apply_translation([0, 0, -m.bounds[0, 2]])
 
 
