@@ -1,0 +1,1 @@
+"""Stage 1 of SAGA: whole-body grasp generation (WholeGrasp-VAE, GraspPose-Opt, grasp data)."""
