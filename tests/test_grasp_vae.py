@@ -180,3 +180,30 @@ def test_shipped_weights_load_and_give_finite_outputs():
     s = sample_grasps(model, r["object_points"], r["object_normals"], 0.8, n=2, seed=0)
     for v in s.values():
         assert torch.isfinite(v).all()
+
+
+def _write_shards(d: Path, recs: list[dict]) -> None:
+    d.mkdir(parents=True, exist_ok=True)
+    half = len(recs) // 2
+    for i, part in enumerate((recs[:half], recs[half:])):
+        arr = {k: np.stack([r[k] for r in part]) for k in part[0] if k != "object_id"}
+        arr["object_id"] = np.array([r["object_id"] for r in part])
+        np.savez(d / f"shard_{i:03d}.npz", **arr)
+
+
+def test_cli_train_grasp_writes_weights_curve_and_resumes(tmp_path):
+    from synth.cli import main
+    from synth.weights import load_weights
+
+    data, out = tmp_path / "grasps", tmp_path / "run"
+    _write_shards(data, synthetic_records(8, 4))
+    argv = ["train", "grasp", "--data", str(data), "--out", str(out), "--epochs", "1", "--val-fraction", "0.25"]
+    assert main(argv) == 0
+    assert (out / "loss_curve.png").stat().st_size > 1000
+    meta = json.loads((out / "wholegrasp.json").read_text())
+    assert meta["epochs"] == 1 and meta["data"]["val"]["n_objects"] == 1
+    assert main(argv[:-3] + ["2", "--val-fraction", "0.25"]) == 0  # resumes at epoch 1
+    hist = json.loads((out / "history.json").read_text())
+    assert [h["epoch"] for h in hist] == [1, 2] and "val_marker_err_cm" in hist[-1]
+    assert load_weights(out / "wholegrasp.pt").config.kind == "wholegrasp"
+    assert main(["train", "grasp", "--data", str(tmp_path / "nope"), "--out", str(out)]) == 2
