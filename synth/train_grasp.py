@@ -151,11 +151,15 @@ def run(args) -> int:
         if args.max_grasps:
             records = records[: args.max_grasps]
         data = GraspTensors.from_records(records)
+        # the dataset's own object-level split wins (validation objects are never trained on)
+        split_val = sorted({str(r.get("object_id", "")) for r in records
+                            if str(np.asarray(r.get("split", "")).reshape(())) in ("val", "validation")})
     except (FileNotFoundError, ValueError, KeyError) as exc:
         print(f"synth train grasp: {exc}", file=sys.stderr)
         return 2
     del records
-    train_ids, val_ids = split_by_object(data, args.val_fraction, args.seed, args.val_objects)
+    val_objects = args.val_objects if args.val_objects is not None else (split_val or None)
+    train_ids, val_ids = split_by_object(data, args.val_fraction, args.seed, val_objects)
     tr, va = data.by_objects(train_ids), (data.by_objects(val_ids) if val_ids else None)
     print(f"train grasp: {len(data)} grasps over {len(set(data.object_ids))} objects "
           f"({len(tr)} train / {len(va) if va else 0} val grasps; val objects: {val_ids}) "
