@@ -143,8 +143,8 @@ def skinned_vertices(skel: Skeleton) -> np.ndarray:
 
 class _Writer:
     def __init__(self, scene: AnimatedScene, stage: Usd.Stage, mode: str, out_dir: Path, copy_textures: bool,
-                 ground_plane: bool):
-        self.scene, self.stage, self.mode = scene, stage, mode
+                 ground_plane: bool, heat_map: bool):
+        self.scene, self.stage, self.mode, self.heat_map = scene, stage, mode, heat_map
         self.out_dir, self.copy_textures, self.ground_plane = out_dir, copy_textures, ground_plane
         self.T = scene.num_frames
         self.root = Sdf.Path("/World")
@@ -252,7 +252,7 @@ class _Writer:
                                        UsdGeom.Tokens.vertex)
             self._set_maybe_animated(primvar, arr, Vt.FloatArray.FromNumpy, 1)
         color = mesh.CreateDisplayColorPrimvar(UsdGeom.Tokens.constant)
-        if "contact" in m.labels:
+        if "contact" in m.labels and self.heat_map:
             color.SetInterpolation(UsdGeom.Tokens.vertex)
             heat = _heat_colors(np.asarray(m.labels["contact"]), m.material.color)
             self._set_maybe_animated(color, heat, _vec3f, 2)
@@ -400,7 +400,7 @@ class _Writer:
             tex.CreateInput("sourceColorSpace", T.Token).Set("sRGB")
             tex.CreateOutput("rgb", T.Float3)
             diffuse.ConnectToSource(tex.ConnectableAPI(), "rgb")
-        elif "contact" in m.labels:  # shade with the contact heat map (displayColor)
+        elif "contact" in m.labels and self.heat_map:  # shade with the contact heat map (displayColor)
             reader = UsdShade.Shader.Define(self.stage, mat_path.AppendChild("displayColorReader"))
             reader.CreateIdAttr("UsdPrimvarReader_float3")
             reader.CreateInput("varname", T.String).Set("displayColor")
@@ -472,7 +472,7 @@ def _resolve_path(path: Union[str, Path], usda: bool) -> tuple[Path, dict]:
 
 
 def export_usd(scene: AnimatedScene, path: Union[str, Path], mode: str = "skel", usda: bool = False,
-               copy_textures: bool = False, ground_plane: bool = True) -> Path:
+               copy_textures: bool = False, ground_plane: bool = True, heat_map: bool = True) -> Path:
     """Write `scene` to a USD file and return its path.
 
     mode: 'skel' binds meshes that carry a Skeleton through UsdSkel (a SkelAnimation drives the
@@ -482,6 +482,8 @@ def export_usd(scene: AnimatedScene, path: Union[str, Path], mode: str = "skel",
     copy_textures: copy texture images next to the file (./textures/) instead of referencing
         them by relative path.
     ground_plane: add a z = 0 plane when the scene has no mesh with segment 'ground'.
+    heat_map: copy 'contact' labels into a vertex displayColor (and shade with it); per-frame
+        labels make this the largest part of the file (10 of 11 MB for 61 Anny frames).
     """
     if mode not in MODES:
         raise ValueError(f"export_usd: mode must be one of {MODES}, got {mode!r}")
@@ -493,7 +495,7 @@ def export_usd(scene: AnimatedScene, path: Union[str, Path], mode: str = "skel",
     if mode == "skel" and not any(m.skeleton is not None for m in scene.meshes):
         warnings.warn(f"{path}: skel mode but no mesh has a skeleton; deforming meshes are point-cached")
     stage = Usd.Stage.CreateInMemory()
-    _Writer(scene, stage, mode, path.parent.resolve(), copy_textures, ground_plane).write()
+    _Writer(scene, stage, mode, path.parent.resolve(), copy_textures, ground_plane, heat_map).write()
     # write next to the target, then rename, so readers never see a half-written file
     tmp = path.with_name(f".{path.stem}.partial{os.getpid()}{path.suffix}")
     try:

@@ -461,6 +461,13 @@ def test_bad_input_is_named(tmp_path):
     assert not list(tmp_path.glob(".*partial*"))
 
 
+def test_no_heat_map(tmp_path):
+    st = Usd.Stage.Open(str(export_usd(chain_scene(T=3), tmp_path / "n.usda", mode="points", heat_map=False)))
+    body = UsdGeom.Mesh(st.GetPrimAtPath("/World/body"))
+    assert body.GetDisplayColorPrimvar().GetInterpolation() == UsdGeom.Tokens.constant
+    assert UsdGeom.PrimvarsAPI(body).GetPrimvar("contact").GetAttr().GetNumTimeSamples() == 3
+
+
 def test_directory_target(tmp_path):
     assert export_usd(chain_scene(T=2), tmp_path).name == "scene.usdc"
     assert export_usd(chain_scene(T=2), tmp_path, usda=True).name == "scene.usda"

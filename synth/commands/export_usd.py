@@ -34,6 +34,8 @@ def add_arguments(p) -> None:
     p.add_argument("--usda", action="store_true", help="write text .usda instead of binary .usdc")
     p.add_argument("--copy-textures", action="store_true",
                    help="copy object textures into SEQ_DIR/textures/ (self-contained folder)")
+    p.add_argument("--no-heat-map", action="store_true",
+                   help="no displayColor copy of the contact probabilities (smaller files; primvars:contact stays)")
     p.add_argument("--validate", action="store_true", help="run pxr's validators on each file written")
 
 
@@ -53,7 +55,8 @@ def run(args) -> int:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
                 out = export_usd(scene, seq / ("scene.usda" if args.usda else "scene.usdc"), mode=args.mode,
-                                 usda=args.usda, copy_textures=args.copy_textures)
+                                 usda=args.usda, copy_textures=args.copy_textures,
+                                 heat_map=not args.no_heat_map)
             for w in caught:
                 print(f"synth export-usd: {seq.name}: {w.message}", file=sys.stderr)
         except (RuntimeError, ValueError, FileNotFoundError, KeyError, OSError) as exc:
