@@ -150,3 +150,89 @@ def test_non_collision_anny_standing():
     v = model()["vertices"][0].detach().numpy()
     v[:, 2] -= v[:, 2].min()
     assert M.non_collision_score(v) == 1.0
+
+
+# ---------------------------------------------------------------------------------------------
+# synth eval on a tiny synthetic run directory
+# ---------------------------------------------------------------------------------------------
+def _write_seq(root, sid, group, offset, T=8, with_heels=True, rng=None):
+    import json
+
+    rng = rng or np.random.default_rng(0)
+    d = root / "sequences" / sid
+    d.mkdir(parents=True)
+    obj = _box((0.06, 0.06, 0.06), (0.0, 0.0, 1.0))
+    hand = _box((0.04, 0.04, 0.02), (0.0, 0.0, 1.03 + 0.01 - offset))  # `offset` m into the object top
+    foot = _box((0.1, 0.05, 0.04), (0.0, 0.0, 0.02))
+    v = np.concatenate([hand.vertices, foot.vertices]).astype(np.float32)
+    f = np.concatenate([hand.faces, foot.faces + len(hand.vertices)]).astype(np.int32)
+    verts = np.repeat(v[None], T, axis=0)
+    verts[:, len(hand.vertices):, 1] += np.linspace(0, 0.5, T)[:, None]  # feet slide 0.5 m on the ground
+    foot_ids = np.arange(len(hand.vertices), len(v))
+    arrays = dict(fps=np.float32(30.0), body_vertices=verts, body_faces=f,
+                  joints=rng.normal(size=(T, 5, 3)).astype(np.float32),
+                  markers=rng.normal(size=(T, 143, 3)).astype(np.float32),
+                  object_vertices=obj.vertices.astype(np.float32), object_faces=obj.faces.astype(np.int32),
+                  object_pose=np.eye(4), hand_vertex_ids=np.arange(len(hand.vertices)))
+    if with_heels:
+        arrays.update(left_heel_ids=foot_ids[:4], right_heel_ids=foot_ids[4:])
+    np.savez_compressed(d / "motion.npz", **arrays)
+    (d / "meta.json").write_text(json.dumps({"id": sid, "group": group, "object": "box"}))
+    return arrays
+
+
+def _manifest(root, recs):
+    import json
+
+    with open(root / "manifest.jsonl", "w") as fh:
+        for r in recs:
+            fh.write(json.dumps(r) + "\n")
+        fh.write('{"id": "trunc')  # a truncated last line is skipped
+
+
+def test_synth_eval_run_dir(tmp_path, capsys):
+    import json
+
+    from synth.cli import main
+
+    run = tmp_path / "run"
+    a = _write_seq(run, "seq000", "g0", 0.003)
+    b = _write_seq(run, "seq001", "g0", 0.001, rng=np.random.default_rng(1))
+    _write_seq(run, "seq002", "g1", -0.05, with_heels=False)  # 5 cm above: no contact
+    _manifest(run, [{"id": "seq000", "status": "done"}, {"id": "seq001", "status": "done"},
+                    {"id": "seq002", "status": "done"}, {"id": "seq003", "status": "failed", "error": "boom"}])
+    ref = tmp_path / "ref"
+    _write_seq(ref, "gt000", "g0", 0.0, rng=np.random.default_rng(2))
+    out = tmp_path / "m.json"
+    assert main(["eval", str(run), "--json", str(out), "--reference", str(ref), "--quiet"]) == 0
+    table = capsys.readouterr().out
+    assert "Contact ratio" in table and "0.94" in table and "0.9743" in table
+    res = json.loads(out.read_text())
+    m = res["metrics"]
+    assert res["num_evaluated"] == 3 and res["num_sequences"] == 4
+    assert res["failed_sequences"][0]["id"] == "seq003"
+    assert m["contact_ratio"] == pytest.approx(2 / 3)
+    assert m["depth_cm"] == pytest.approx((0.3 + 0.1 + 0.0) / 3, abs=1e-3)
+    assert m["volume_cm3"] == pytest.approx((16 * 0.3 + 16 * 0.1) / 3, rel=1e-3)  # 4x4 cm x depth
+    assert m["skating"] == 1.0 and res["counts"]["skating"] == 2  # seq002 has no heel ids
+    assert m["non_collision"] == 1.0
+    assert m["success_rate"] == pytest.approx(2 / 3)
+    assert m["apd"] == pytest.approx(M.apd(np.stack([a["markers"][-1], b["markers"][-1]])), rel=1e-5)
+    assert m["ade"] is not None and m["pskl_j_pred_gt"] is not None and m["pskl_j_gt_pred"] is not None
+    per = {r["id"]: r for r in res["per_sequence"]}
+    assert per["seq002"]["contact"] is False and "notes" in per["seq002"]
+
+
+def test_synth_eval_errors(tmp_path, capsys):
+    from synth.cli import main
+
+    assert main(["eval", str(tmp_path / "missing")]) == 2
+    assert "not a directory" in capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    assert main(["eval", str(tmp_path / "empty")]) == 2
+    run = tmp_path / "bad"
+    (run / "sequences" / "s0").mkdir(parents=True)
+    (run / "sequences" / "s0" / "motion.npz").write_bytes(b"not a zip")
+    assert main(["eval", str(run), "--quiet"]) == 1  # nothing evaluable, but a table and JSON
+    res_txt = (run / "eval.json").read_text()
+    assert "unreadable motion file" in res_txt

@@ -27,7 +27,15 @@ def _warp():
     if hasattr(wp, "LOG_ERROR") and hasattr(wp.config, "log_level"):
         wp.config.log_level = max(wp.config.log_level, wp.LOG_ERROR)
     wp.config.quiet = True
-    wp.init()
+    # The native library prints a "no CUDA driver" warning to fd 2 on CPU-only machines.
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+            wp.init()
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
     return wp
 
 
