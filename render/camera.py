@@ -66,17 +66,30 @@ def mitsuba_to_world(world_to_cam: np.ndarray) -> np.ndarray:
     return np.linalg.inv(np.asarray(world_to_cam, dtype=np.float64)) @ CV_TO_MITSUBA
 
 
-def pixel_rays(K: np.ndarray, world_to_cam: np.ndarray, width: int, height: int):
+def camera_rays(K: np.ndarray, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """Unit directions (H*W, 3) in OpenCV camera space through pixel centres (u + 0.5, v + 0.5),
+    row-major, and their cosine with the optical axis (H*W,)."""
+    Ki = np.linalg.inv(np.asarray(K, np.float64))
+    u, v = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
+    u, v = u.ravel(), v.ravel()
+    # elementwise (no BLAS call: its threads crawl on a loaded 2-core machine)
+    d = np.stack([Ki[r, 0] * u + Ki[r, 1] * v + Ki[r, 2] for r in range(3)], axis=1)
+    norm = np.sqrt((d * d).sum(1))
+    return d / norm[:, None], d[:, 2] / norm
+
+
+def rotate(d: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """(N, 3) directions times R^T, elementwise."""
+    return d[:, 0:1] * R[:, 0] + d[:, 1:2] * R[:, 1] + d[:, 2:3] * R[:, 2]
+
+
+def pixel_rays(K: np.ndarray, world_to_cam: np.ndarray, width: int, height: int, cam_rays=None):
     """Rays through pixel centres (u + 0.5, v + 0.5), row-major.
 
     Returns origin (3,), unit directions (H*W, 3) in world space and, per ray, the
     cosine between ray and optical axis (H*W,) so that planar depth = distance * cos.
+    cam_rays: camera_rays(K, width, height), if already computed.
     """
-    u, v = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
-    pix = np.stack([u.ravel(), v.ravel(), np.ones(u.size)], axis=1)
-    d_cam = pix @ np.linalg.inv(K).T  # z = 1
-    norm = np.linalg.norm(d_cam, axis=1)
-    d_cam /= norm[:, None]
-    cam_to_world = np.linalg.inv(world_to_cam)
-    d_world = d_cam @ cam_to_world[:3, :3].T
-    return cam_to_world[:3, 3].copy(), d_world, 1.0 / norm
+    d_cam, cos = cam_rays if cam_rays is not None else camera_rays(K, width, height)
+    cam_to_world = np.linalg.inv(np.asarray(world_to_cam, np.float64))
+    return cam_to_world[:3, 3].copy(), rotate(d_cam, cam_to_world[:3, :3]), cos

@@ -24,7 +24,7 @@ def grasp_frame(m: MeshTrack, num_frames: int) -> int:
     return int(np.argmax(lab.sum(1))) if lab.ndim == 2 else num_frames - 1
 
 
-def render_contact_view(scene: AnimatedScene, out_dir, views: int = 24, resolution=(192, 192), spp: int = 8,
+def render_contact_view(scene: AnimatedScene, out_dir, views: int = 16, resolution=(160, 160), spp: int = 16,
                         variant: Optional[str] = None, elevation_deg: float = 35.0) -> bool:
     """Write out_dir/<view:04d>.png for the first 'object' mesh with a 'contact' label.
     Returns False (writing nothing) if there is none."""

@@ -21,7 +21,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from render.camera import mitsuba_sensor_params, mitsuba_to_world, pixel_rays, scale_intrinsics
+from render.camera import camera_rays, mitsuba_sensor_params, mitsuba_to_world, pixel_rays, scale_intrinsics
 from scenes.scene import SEGMENT_IDS, AnimatedScene, Camera, Light, Material, MeshTrack
 
 log = logging.getLogger(__name__)
@@ -135,9 +135,9 @@ class Renderer:
     """
 
     def __init__(self, scene: AnimatedScene, resolution: tuple[int, int] = (320, 240), spp: int = 16,
-                 seed: int = 0, cameras: Optional[Sequence[str]] = None, max_depth: int = 5,
+                 seed: int = 0, cameras: Optional[Sequence[str]] = None, max_depth: int = 4,
                  variant: Optional[str] = None, vertex_colors: Optional[dict[str, np.ndarray]] = None,
-                 add_ground: bool = True):
+                 add_ground: bool = True, sampler: Optional[str] = None):
         self.variant = select_variant(variant)
         import mitsuba as mi
 
@@ -151,6 +151,8 @@ class Renderer:
         self.width, self.height = int(resolution[0]), int(resolution[1])
         self.spp = int(spp)
         self.seed = int(seed)
+        # low-discrepancy samples are much cleaner at 16 spp; ldsampler needs a power-of-4 count
+        self.sampler = sampler or ("ldsampler" if self.spp in (1, 4, 16, 64, 256, 1024) else "multijitter")
         names = list(cameras) if cameras else [c.name for c in scene.cameras]
         if not names:
             raise ValueError("scene has no cameras to render")
@@ -158,6 +160,7 @@ class Renderer:
         self.K = {c.name: scale_intrinsics(c.K, (c.width, c.height), (self.width, self.height)) for c in self.cameras}
         self.vertex_colors = vertex_colors or {}
         self.frame = -1
+        self._cam_rays: dict = {}
 
         meshes = list(scene.meshes)
         if add_ground and not any(m.segment == "ground" for m in meshes):
@@ -268,7 +271,7 @@ class Renderer:
             **mitsuba_sensor_params(self.K[c.name], self.width, self.height),
             "near_clip": float(c.near), "far_clip": float(c.far),
             "to_world": mi.ScalarTransform4f(mitsuba_to_world(c.world_to_cam[0]).tolist()),
-            "sampler": {"type": "independent", "sample_count": self.spp},
+            "sampler": {"type": self.sampler, "sample_count": self.spp},
             "film": {"type": "hdrfilm", "width": self.width, "height": self.height, "pixel_format": "rgb",
                      "rfilter": {"type": "gaussian"}},
         }
@@ -313,7 +316,9 @@ class Renderer:
         import drjit as dr
         mi = self.mi
         W, H = self.width, self.height
-        o, d, cos = pixel_rays(self.K[camera], self.world_to_cam(camera), W, H)
+        if camera not in self._cam_rays:
+            self._cam_rays[camera] = camera_rays(self.K[camera], W, H)
+        o, d, cos = pixel_rays(self.K[camera], self.world_to_cam(camera), W, H, self._cam_rays[camera])
         N = W * H
         dist, track, prim, normal = self._cast(o, d)
         seg = np.zeros(N, np.int32)
