@@ -229,7 +229,7 @@ def _left_and_midline_markers(mesh: RestMesh, cast: Caster):
     add("LBHD", "body", cast.out(hc, [0.5, 1.0, -0.05]))
 
     # -- torso (midline)
-    neck, sp1, sp2 = b("neck01"), b("spine01"), b("spine02")
+    neck = b("neck01")
     cl = b("clavicle.L")
     add("C7", "body", cast.out(neck, [0, 1, 0.25], midline=True), True)
     add("T10", "body", cast.out(lerp("spine02", "spine01", 0.4) * [0, 1, 1], [0, 1, 0], midline=True), True)
@@ -361,7 +361,8 @@ def farthest_point_sampling(P: np.ndarray, n: int, start: int) -> np.ndarray:
     return np.asarray(chosen)
 
 
-def build_markers(mesh: RestMesh, cast: Caster | None = None) -> dict:
+def build_markers(mesh: RestMesh, cast: Caster | None = None) -> tuple[dict, "HandFrame", Caster]:
+    """Marker sets {"grasp143": [...], "motion79": [...]}, the left hand frame and the caster."""
     cast = cast or Caster(mesh)
     left, hf = _left_and_midline_markers(mesh, cast)
 
