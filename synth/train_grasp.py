@@ -215,5 +215,17 @@ def run(args) -> int:
           seed=args.seed, optimizer=optimizer, start_epoch=start_epoch, history=history,
           on_epoch_end=on_epoch_end, progress=lambda **kw: tqdm(**kw, dynamic_ncols=True),
           time_limit_s=args.time_limit * 60 if args.time_limit else None)
+    from saga.grasp.train import evaluate_samples
+
+    final = {}
+    for name, part in (("train", tr), ("val", va)):
+        if part is not None and len(part):
+            final[name] = {k: round(v, 4) for k, v in evaluate_samples(model.eval(), part, n=16, seed=args.seed).items()}
+    print(f"train grasp: prior samples (16 per object): {final}", flush=True)
+    rec_path = out / f"{args.model}.json"
+    if rec_path.exists():
+        rec = json.loads(rec_path.read_text())
+        rec["sample_metrics"] = final
+        rec_path.write_text(json.dumps(rec, indent=2) + "\n")  # the sidecar's sha256 covers the .pt only
     print(f"train grasp: wrote {out / (args.model + '.pt')} {ckpt_path}, {out / 'loss_curve.png'}")
     return 0

@@ -207,3 +207,14 @@ def test_cli_train_grasp_writes_weights_curve_and_resumes(tmp_path):
     assert [h["epoch"] for h in hist] == [1, 2] and "val_marker_err_cm" in hist[-1]
     assert load_weights(out / "wholegrasp.pt").config.kind == "wholegrasp"
     assert main(["train", "grasp", "--data", str(tmp_path / "nope"), "--out", str(out)]) == 2
+
+
+def test_marker_apd_and_sample_eval():
+    from saga.grasp.train import evaluate_samples, marker_apd
+
+    m = torch.zeros(3, 5, 3)
+    m[1] += 1.0
+    assert marker_apd(m) == pytest.approx(4 * np.sqrt(3) / 6)  # ordered pairs: 4 at sqrt(3), 2 at 0
+    data = GraspTensors.from_records(synthetic_records(4, 2))
+    ev = evaluate_samples(WholeGraspVAE(VAEConfig()), data, n=3)
+    assert ev["objects"] == 2 and ev["apd_cm"] >= 0 and np.isfinite(ev["nearest_data_cm"])

@@ -152,6 +152,37 @@ def evaluate(model: WholeGraspVAE, data: GraspTensors, epoch: int, weights: Loss
     return {k: v / max(n, 1) for k, v in sums.items()}
 
 
+def marker_apd(markers: torch.Tensor) -> float:
+    """Average pairwise distance between n marker sets (n, N, 3): mean over pairs of the mean per-marker L2 (m)."""
+    n = markers.shape[0]
+    if n < 2:
+        return 0.0
+    d = (markers[:, None] - markers[None]).norm(dim=-1).mean(-1)  # (n, n)
+    return float(d.sum() / (n * (n - 1)))
+
+
+@torch.no_grad()
+def evaluate_samples(model: WholeGraspVAE, data: GraspTensors, n: int = 16, seed: int = 0) -> dict:
+    """Prior samples per object of `data`: diversity (marker APD) beside the data's own, and plausibility
+    (each sample's mean marker distance to its nearest data grasp of that object), in cm, averaged over objects."""
+    from saga.grasp.vae import sample_grasps
+
+    rows = []
+    for u in sorted(set(data.cloud.tolist())):
+        sel = torch.nonzero(data.cloud == u).flatten()
+        h = float(data.object_height[sel].mean())
+        s = sample_grasps(model, data.points[u], data.normals[u], h, n=n, seed=seed + u)
+        gt = data.markers[sel].to(s["markers"].device)
+        nearest = (s["markers"][:, None] - gt[None]).norm(dim=-1).mean(-1).min(dim=1).values  # (n,)
+        row = {"apd_cm": marker_apd(s["markers"]) * 100, "data_apd_cm": marker_apd(gt) * 100,
+               "nearest_data_cm": float(nearest.mean()) * 100}
+        if model.config.has_contacts:
+            row["mean_object_contact"] = float(s["object_contact"].mean())
+            row["data_object_contact"] = float(data.object_contact[sel].mean())
+        rows.append(row)
+    return {k: float(np.mean([r[k] for r in rows])) for k in rows[0]} | {"objects": len(rows)}
+
+
 def train(model: WholeGraspVAE, data: GraspTensors, epochs: int, *, val: Optional[GraspTensors] = None,
           batch_size: int = 16, lr: float = 5e-4, weights: LossWeights | None = None, device="cpu", seed: int = 0,
           optimizer: Optional[torch.optim.Optimizer] = None, start_epoch: int = 0, history: Optional[list] = None,
@@ -213,4 +244,4 @@ def train(model: WholeGraspVAE, data: GraspTensors, epochs: int, *, val: Optiona
     return history
 
 
-__all__ = ["GraspTensors", "Batcher", "train", "evaluate", "split_by_object"]
+__all__ = ["GraspTensors", "Batcher", "train", "evaluate", "evaluate_samples", "marker_apd", "split_by_object"]
