@@ -1,0 +1,235 @@
+"""SAGA end to end: object + placement + start pose -> diverse whole-body grasping motions.
+
+    stage 1  grasp:      WholeGrasp-VAE samples (markers, marker and object contacts)
+                         -> GraspPose-Opt -> end pose; or the bootstrap synthesizer
+    stage 2  infill:     MotionFill-VAE from the start to the end markers (or linear infill)
+             motion_opt: GraspMotion-Opt over all frames at once
+
+Pure torch/numpy: models arrive loaded, objects arrive as arrays; nothing here
+reads or writes files.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+import numpy as np
+import torch
+
+from saga.body.model import BodyModel, BodyParams
+from saga.body.poses import facing_yaw, start_pose
+from saga.motion_opt import GraspMotionOpt, MotionOptConfig, MotionOptInputs
+from saga.objgeom import ObjectGeometry
+
+
+@dataclass
+class PipelineConfig:
+    frames: int = 61
+    fps: float = 30.0
+    grasp_source: str = "vae"  # "vae" or "bootstrap"
+    motion_source: str = "vae"  # "vae" or "linear"
+    start_pose: str = "relaxed"
+    quality: str = "default"  # "default": the paper's step counts; "fast": reduced (tests, previews)
+    motion_opt: MotionOptConfig = field(default_factory=MotionOptConfig)
+    contact_threshold: float = 0.01  # body vertex within 1 cm of the object surface counts as contact
+
+    def __post_init__(self):
+        if self.quality == "fast" and self.motion_opt == MotionOptConfig():
+            self.motion_opt = MotionOptConfig.fast()
+
+
+@dataclass
+class PipelineInputs:
+    object_id: str
+    points: np.ndarray  # (2048, 3) object canonical frame (centred)
+    normals: np.ndarray  # (2048, 3)
+    sdf: Any  # .query(points (B, N, 3) object frame) -> (B, N) signed distance, negative inside
+    pose: np.ndarray  # (4, 4) object canonical -> world
+    height: float  # object centre above the ground (m)
+    support_box: Optional[np.ndarray] = None  # (2, 3) world AABB of the support, or None
+    start_xy: tuple[float, float] = (0.0, 0.0)
+    start_facing: tuple[float, float] = (0.0, -1.0)
+
+    def world(self, device="cpu") -> ObjectGeometry:
+        """The object as GraspMotion-Opt sees it: world points/normals, SDF through the pose, support box."""
+        pose = torch.as_tensor(self.pose, dtype=torch.float32, device=device)
+        R, t = pose[:3, :3], pose[:3, 3]
+        pts = torch.as_tensor(self.points, dtype=torch.float32, device=device) @ R.T + t
+        nrm = torch.as_tensor(self.normals, dtype=torch.float32, device=device) @ R.T
+        sc = sh = None
+        if self.support_box is not None:
+            box = torch.as_tensor(np.asarray(self.support_box), dtype=torch.float32, device=device)
+            sc, sh = 0.5 * (box[0] + box[1]), 0.5 * (box[1] - box[0])
+        sdf = self.sdf.to(device) if hasattr(self.sdf, "to") else self.sdf
+        return ObjectGeometry(points=pts, normals=nrm, pose=pose, sdf_local=sdf.query, support_center=sc,
+                              support_half=sh, height=float(self.height))
+
+    def grasp_geometry(self, n: int, device="cpu"):
+        """The batched view GraspPose-Opt takes (n copies of the placement)."""
+        from saga.grasp.optimize import ObjectGeometry as GraspGeometry
+
+        poses = np.repeat(np.asarray(self.pose, np.float32)[None], n, 0)
+        boxes = None if self.support_box is None else np.repeat(np.asarray(self.support_box)[None], n, 0)
+        return GraspGeometry.from_object(self.points, self.normals, self.sdf, poses, boxes, device=device)
+
+
+@dataclass
+class SampleResult:
+    params: dict[str, np.ndarray]  # BodyParams fields, each (T, ...)
+    vertices: np.ndarray  # (T, V, 3) float32
+    joints: np.ndarray  # (T, J, 3)
+    bone_poses: np.ndarray  # (T, J, 4, 4)
+    markers: np.ndarray  # (T, 143, 3) grasp marker set on the recovered body
+    motion_markers: np.ndarray  # (T, 79, 3) infilled target markers (before GraspMotion-Opt)
+    marker_contact: np.ndarray  # (143,) probabilities from stage 1
+    object_contact: np.ndarray  # (2048,) probabilities on the object points
+    body_contact: np.ndarray  # (T, V) float16 geometric contact probability per body vertex
+    foot_contact: np.ndarray  # (T, 4) [l_heel, l_toe, r_heel, r_toe]
+    quality: dict[str, float]
+    timings: dict[str, float]
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+class Pipeline:
+    """Holds the body model, the learned models and the vertex/marker sets."""
+
+    def __init__(self, bm: BodyModel, grasp_model=None, motion_model=None, pose_prior=None,
+                 config: Optional[PipelineConfig] = None):
+        from saga.body.markers import load_marker_set, load_vertex_sets
+
+        self.bm = bm
+        self.cfg = config or PipelineConfig()
+        self.grasp_model = grasp_model
+        self.motion_model = motion_model
+        self.prior = pose_prior
+        self.grasp_markers = load_marker_set("grasp143")
+        self.motion_markers = load_marker_set("motion79")
+        self.vsets_np = {k: np.asarray(v) for k, v in load_vertex_sets().items()}
+        self.vsets = {k: torch.as_tensor(v, dtype=torch.long) for k, v in self.vsets_np.items()}
+        if self.cfg.grasp_source == "vae" and grasp_model is None:
+            raise ValueError("grasp_source='vae' needs a WholeGrasp-VAE (grasp_model)")
+        if self.cfg.motion_source == "vae" and motion_model is None:
+            raise ValueError("motion_source='vae' needs a MotionFill-VAE (motion_model)")
+
+    # ------------------------------------------------------------------ stage 1
+    def grasp(self, inp: PipelineInputs, n: int, seed: int) -> tuple[BodyParams, np.ndarray, np.ndarray, dict]:
+        """-> end poses (n), marker contacts (n, 143), object contacts (n, 2048), timings."""
+        t = {}
+        t0 = time.perf_counter()
+        if self.cfg.grasp_source == "vae":
+            from saga.grasp.optimize import GraspOptConfig, grasp_pose_opt
+            from saga.grasp.vae import sample_grasps
+
+            R, c = inp.pose[:3, :3], inp.pose[:3, 3]
+            # the VAE sees the object as it stands in the world (gravity and yaw), centred
+            s = sample_grasps(self.grasp_model, inp.points @ R.T, inp.normals @ R.T, float(inp.height), n, seed)
+            t["grasp"] = time.perf_counter() - t0
+            markers = torch.as_tensor(s["markers"], dtype=torch.float32) + torch.as_tensor(c, dtype=torch.float32)
+            mc = torch.as_tensor(s["marker_contact"], dtype=torch.float32)
+            oc = torch.as_tensor(s["object_contact"], dtype=torch.float32)
+            cfg = GraspOptConfig.fast() if self.cfg.quality == "fast" else GraspOptConfig()
+            t1 = time.perf_counter()
+            params, info = grasp_pose_opt(self.bm, inp.grasp_geometry(n, self.bm.device), markers, mc, oc, None, cfg)
+            t["grasp_opt"] = time.perf_counter() - t1
+            return params, mc.numpy(), oc.numpy(), {"timings": t, "info": info}
+        if self.cfg.grasp_source == "bootstrap":
+            from saga.grasp.synthesize import SynthConfig, synthesize_grasps
+
+            cfg = SynthConfig.fast() if self.cfg.quality == "fast" else SynthConfig()
+            res = synthesize_grasps(self.bm, inp.grasp_geometry(n, self.bm.device), n=n, seed=seed, config=cfg)
+            t["grasp"] = 0.0
+            t["grasp_opt"] = time.perf_counter() - t0
+            return res["params"], res["marker_contact"], res["object_contact"], {"timings": t, "info": res.get("info", {})}
+        raise ValueError(f"unknown grasp_source {self.cfg.grasp_source!r} (vae, bootstrap)")
+
+    # ------------------------------------------------------------------ stage 2
+    def infill(self, start: BodyParams, end: BodyParams, n: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """start (1), end (n) -> markers (n, T, 79, 3) world and foot contacts (n, T, 4)."""
+        T = self.cfg.frames
+        ids = torch.as_tensor(self.motion_markers.vertex_ids)
+        with torch.no_grad():
+            m0 = self.bm(start, marker_ids=ids).markers[0]
+            mT = self.bm(end, marker_ids=ids).markers
+        if self.cfg.motion_source == "linear":
+            from saga.motion.linear import linear_infill
+
+            foot = torch.as_tensor(self.motion_markers.foot_marker_index(), dtype=torch.long) \
+                if hasattr(self.motion_markers, "foot_marker_index") else None
+            outs = [linear_infill(m0, mT[i], T, foot, self.cfg.fps) for i in range(n)]
+            return torch.stack([o["markers"] for o in outs]), torch.stack([o["foot_contact"] for o in outs])
+        if self.cfg.motion_source == "vae":
+            from saga.motion.motionfill import infill_world
+
+            out = infill_world(self.motion_model, self.bm, start, end, m0, mT, T=T, seed=seed)
+            return out["markers"], out["foot_contact"]
+        raise ValueError(f"unknown motion_source {self.cfg.motion_source!r} (vae, linear)")
+
+    # ------------------------------------------------------------------ all
+    def run(self, inp: PipelineInputs, n: int = 1, seed: int = 0) -> list[SampleResult]:
+        torch.manual_seed(seed)
+        bm = self.bm
+        timings: dict[str, float] = {}
+        end, mc, oc, g = self.grasp(inp, n, seed)
+        timings.update(g["timings"])
+        t0 = time.perf_counter()
+        # the start pose shares the grasp's body shape; it faces the object from the start position
+        world = inp.world(bm.device)
+        yaw = facing_yaw(np.asarray(inp.start_facing))
+        markers_all, contacts_all, starts = [], [], []
+        for i in range(n):
+            s = start_pose(bm, self.cfg.start_pose, phenotype=end.phenotype[i:i + 1].detach(),
+                           position=inp.start_xy, yaw=yaw)
+            starts.append(s)
+        for i in range(n):
+            m, c = self.infill(starts[i], end.index(slice(i, i + 1)), 1, seed + i)
+            markers_all.append(m[0])
+            contacts_all.append(c[0])
+        timings["infill"] = time.perf_counter() - t0
+        results = []
+        opt = GraspMotionOpt(bm, self.cfg.motion_opt, self.prior)
+        for i in range(n):
+            t1 = time.perf_counter()
+            mi = MotionOptInputs(markers=markers_all[i], marker_ids=torch.as_tensor(self.motion_markers.vertex_ids),
+                                 foot_contact=contacts_all[i], start=starts[i], end=end.index(slice(i, i + 1)).detach(),
+                                 obj=world, object_contact=torch.as_tensor(oc[i]), vertex_sets=self.vsets)
+            params, info = opt.run(mi)
+            t_mo = time.perf_counter() - t1
+            res = self._finish(world, params, markers_all[i], mc[i], oc[i], contacts_all[i])
+            res.timings = {**{k: v / n for k, v in timings.items()}, "motion_opt": t_mo}
+            res.info = {"motion_opt": info, "grasp": g["info"] if isinstance(g["info"], dict) else {}}
+            results.append(res)
+        return results
+
+    @torch.no_grad()
+    def _finish(self, world: ObjectGeometry, params: BodyParams, target, mc, oc, foot_contact) -> SampleResult:
+        bm = self.bm
+        out = bm(params, full=True, marker_ids=torch.as_tensor(self.grasp_markers.vertex_ids))
+        v = out.vertices
+        sd = world.sdf(v)  # (T, V)
+        body_contact = (1 - sd.clamp(min=0) / (2 * self.cfg.contact_threshold)).clamp(0, 1)
+        q = quality(v, sd, self.vsets, self.cfg.contact_threshold)
+        return SampleResult(
+            params=params.numpy(), vertices=v.numpy().astype(np.float32), joints=out.joints.numpy(),
+            bone_poses=out.bone_poses.numpy(), markers=out.markers.numpy(),
+            motion_markers=target.detach().cpu().numpy().astype(np.float32),
+            marker_contact=np.asarray(mc, np.float32), object_contact=np.asarray(oc, np.float32),
+            body_contact=body_contact.numpy().astype(np.float16),
+            foot_contact=foot_contact.detach().cpu().numpy().astype(np.float32), quality=q, timings={})
+
+
+def quality(v: torch.Tensor, sd: torch.Tensor, vsets: dict, contact_threshold: float) -> dict[str, float]:
+    """Cheap per-sequence checks (the full metrics are saga.metrics / synth eval).
+
+    v (T, V, 3) vertices, sd (T, V) signed distance to the object."""
+    hand = torch.cat([vsets["right_hand"], vsets["left_hand"]])
+    feet = torch.cat([vsets["left_foot"], vsets["right_foot"]])
+    last = sd[-1]
+    jumps = (v[1:, hand] - v[:-1, hand]).norm(dim=-1).max()
+    return {
+        "last_contact": float((last < contact_threshold).any()),
+        "last_penetration_cm": float((-last).clamp(min=0).max() * 100),
+        "last_feet_height_cm": float(v[-1, feet, 2].min().abs() * 100),
+        "max_hand_step_cm": float(jumps * 100),
+        "min_body_z_cm": float(v[..., 2].min() * 100),
+    }

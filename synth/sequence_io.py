@@ -1,0 +1,174 @@
+"""One sequence on disk: motion.npz + meta.json, and the AnimatedScene built from them.
+
+motion.npz holds everything a consumer needs to evaluate or re-render without this
+library (all world frame, metres, z up):
+  body_vertices (T, V, 3) f32, body_faces (F, 3) i32, joints (T, J, 3) f32, bone_poses (T, J, 4, 4) f32,
+  markers (T, 143, 3) f32 (grasp set on the body), motion_markers (T, 79, 3) f32 (infilled targets),
+  param_<name> (T, ...) f32 body parameters, object_vertices (Vo, 3) f32 at its pose, object_faces (Fo, 3),
+  object_pose (4, 4) f64, object_points (2048, 3) / object_normals world, object_contact (2048,) f32,
+  object_vertex_contact (Vo,) f32, marker_contact (143,) f32, body_contact (T, V) f16,
+  foot_contact (T, 4) f32 [l_heel, l_toe, r_heel, r_toe], support_vertices / support_faces (world),
+  left_heel_ids, right_heel_ids, left_toe_ids, right_toe_ids, hand_vertex_ids, right_hand_ids i64, fps.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+MOTION_FORMAT_VERSION = 1
+
+
+def write_sequence(seq_dir: Path, res, obj, placement, vsets: dict, faces: np.ndarray, fps: float, meta: dict) -> None:
+    from scipy.spatial import cKDTree
+
+    T = res.vertices.shape[0]
+    pose = np.asarray(placement.transform, np.float64)
+    ov = (obj.vertices @ pose[:3, :3].T + pose[:3, 3]).astype(np.float32)
+    op = (obj.points @ pose[:3, :3].T + pose[:3, 3]).astype(np.float32)
+    on = (obj.normals @ pose[:3, :3].T).astype(np.float32)
+    _, nn = cKDTree(obj.points).query(obj.vertices)
+    arrays = dict(
+        format_version=np.int32(MOTION_FORMAT_VERSION), fps=np.float32(fps),
+        body_vertices=res.vertices.astype(np.float32), body_faces=np.asarray(faces, np.int32),
+        joints=res.joints.astype(np.float32), bone_poses=res.bone_poses.astype(np.float32),
+        markers=res.markers.astype(np.float32), motion_markers=res.motion_markers.astype(np.float32),
+        object_vertices=ov, object_faces=np.asarray(obj.faces, np.int32), object_pose=pose,
+        object_points=op, object_normals=on, object_contact=res.object_contact.astype(np.float32),
+        object_vertex_contact=res.object_contact[nn].astype(np.float32),
+        marker_contact=res.marker_contact.astype(np.float32), body_contact=res.body_contact.astype(np.float16),
+        foot_contact=res.foot_contact.astype(np.float32),
+    )
+    for k, v in res.params.items():
+        arrays[f"param_{k}"] = np.asarray(v, np.float32)
+    for k in ("left_heel", "right_heel", "left_toe", "right_toe", "right_hand", "left_hand", "left_foot",
+              "right_foot"):
+        if k in vsets:
+            arrays[f"{k}_ids"] = np.asarray(vsets[k], np.int64)
+    arrays["hand_vertex_ids"] = np.concatenate([arrays["right_hand_ids"], arrays["left_hand_ids"]])
+    if placement.support is not None:
+        sm = placement.support.world_mesh()
+        arrays["support_vertices"] = np.asarray(sm.vertices, np.float32)
+        arrays["support_faces"] = np.asarray(sm.faces, np.int32)
+    np.savez_compressed(seq_dir / "motion.npz", **arrays)
+    meta = {**meta, "num_frames": int(T), "fps": float(fps), "format_version": MOTION_FORMAT_VERSION}
+    (seq_dir / "meta.json").write_text(json.dumps(meta, indent=2, sort_keys=True, default=_default))
+
+
+def _default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    return str(o)
+
+
+def read_motion(seq_dir: Path) -> dict[str, np.ndarray]:
+    path = Path(seq_dir) / "motion.npz"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no motion.npz (is {seq_dir} a sequence folder of `synth generate`?)")
+    try:
+        with np.load(path) as z:
+            return {k: z[k] for k in z.files}
+    except Exception as e:  # zip/npz corruption
+        raise ValueError(f"{path}: unreadable motion file ({e})") from e
+
+
+def read_meta(seq_dir: Path) -> dict:
+    p = Path(seq_dir) / "meta.json"
+    return json.loads(p.read_text()) if p.exists() else {}
+
+
+def load_scene(seq_dir: Path, resolution: Optional[tuple[int, int]] = None, cameras=("first", "third"),
+               skeleton: bool = True):
+    """The AnimatedScene of a written sequence (for USD export and rendering)."""
+    from scenes.build import build_scene
+    from scenes.cameras import anny_head_frames, first_person_camera, third_person_camera
+    from scenes.placement import Support
+    from scenes.scene import SEGMENT_IDS
+
+    import trimesh
+
+    seq_dir = Path(seq_dir)
+    m = read_motion(seq_dir)
+    meta = read_meta(seq_dir)
+    T = m["body_vertices"].shape[0]
+    W, H = resolution or tuple(meta.get("resolution", (320, 240)))
+    obj = _object_from_motion(m, meta)
+    support = None
+    if "support_vertices" in m:
+        support = Support(kind="pedestal", mesh=trimesh.Trimesh(m["support_vertices"], m["support_faces"], process=False),
+                          transform=np.eye(4), top_z=float(m["support_vertices"][:, 2].max()))
+    V = m["body_vertices"].shape[1]
+    seg = np.full(V, SEGMENT_IDS["body"], np.int32)
+    if "right_hand_ids" in m:
+        seg[m["right_hand_ids"]] = SEGMENT_IDS["right_hand"]
+    if "left_hand_ids" in m:
+        seg[m["left_hand_ids"]] = SEGMENT_IDS["left_hand"]
+    cams = []
+    from saga.body.model import BodyModel  # noqa: F401  (bone labels only; cheap after the first build)
+    labels = meta.get("bone_labels")
+    if "first" in cameras and labels:
+        pos, fwd, up = anny_head_frames(m["bone_poses"], labels)
+        cams.append(first_person_camera(pos, fwd, up, preset=meta.get("first_person_preset", "hololens2"),
+                                        width=W, height=H, name="first"))
+    if "third" in cameras:
+        rng = np.random.default_rng(int(meta.get("seed", 0)) + 7)
+        pts = np.concatenate([m["body_vertices"][:, ::50], np.broadcast_to(m["object_vertices"][::20],
+                              (T,) + m["object_vertices"][::20].shape)], axis=1)
+        cams.append(third_person_camera(rng, pts, width=W, height=H, name="third"))
+    skel = _skeleton(m, meta) if skeleton else None
+    body_markers_names = meta.get("marker_names") or [f"m{i}" for i in range(m["markers"].shape[1])]
+    kp = {"markers": (m["markers"], body_markers_names)}
+    if labels:
+        kp["joints"] = (m["joints"], list(labels))
+    scene = build_scene(
+        body_vertices=m["body_vertices"], body_faces=m["body_faces"], obj=obj, object_pose=m["object_pose"],
+        support=support, fps=float(m["fps"]), body_labels={"contact": m["body_contact"].astype(np.float32)},
+        object_labels={"contact": m["object_vertex_contact"]}, body_vertex_segments=seg, keypoints=kp,
+        skeleton=skel, cameras=cams,
+        metadata={k: meta[k] for k in ("seed", "object", "placement", "models", "group", "id") if k in meta})
+    scene.frame_attributes["foot_contact"] = m["foot_contact"]
+    return scene
+
+
+def _object_from_motion(m: dict, meta: dict):
+    """A SceneObject in its canonical frame rebuilt from the sequence (no original file needed);
+    the texture is reused when the original file is still where it was."""
+    from scenes.objects import object_from_mesh, load_object
+
+    import trimesh
+
+    pose = m["object_pose"]
+    src = meta.get("object_source")
+    if src and not str(src).startswith("builtin:") and Path(src).exists():
+        try:
+            return load_object(src, object_id=meta.get("object"))
+        except Exception:
+            pass
+    inv = np.linalg.inv(pose)
+    v = m["object_vertices"] @ inv[:3, :3].T + inv[:3, 3]
+    mesh = trimesh.Trimesh(v, m["object_faces"], process=False)
+    obj = object_from_mesh(mesh, object_id=meta.get("object", "object"), source=str(src or "motion.npz"))
+    return obj
+
+
+def _skeleton(m: dict, meta: dict):
+    """UsdSkel-ready rig reproducing body_vertices by LBS (None if the metadata lacks it)."""
+    from scenes.scene import Skeleton
+
+    parents = meta.get("bone_parents")
+    labels = meta.get("bone_labels")
+    if parents is None or labels is None or "bind_points" not in m:
+        return None
+    W = m["bone_poses"].astype(np.float64)  # (T, J, 4, 4) world
+    par = np.asarray(parents)
+    local = W.copy()
+    for j in range(W.shape[1]):
+        if par[j] >= 0:
+            local[:, j] = np.linalg.inv(W[:, par[j]]) @ W[:, j]
+    return Skeleton(joint_names=list(labels), parents=par, bind_world=m["bind_world"].astype(np.float64), local=local,
+                    bind_points=m["bind_points"].astype(np.float32), joint_indices=m["skin_indices"].astype(np.int32),
+                    joint_weights=m["skin_weights"].astype(np.float32))
