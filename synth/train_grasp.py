@@ -33,6 +33,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--val-objects", nargs="*", default=None, help="explicit validation object ids")
     p.add_argument("--max-grasps", type=int, default=0, help="use at most this many grasps (0: all)")
     p.add_argument("--time-limit", type=float, default=0, help="stop after the epoch that passes this many minutes")
+    p.add_argument("--kl-per-epoch", type=float, default=0.005,
+                   help="lambda_KL = this * epoch, capped at 0.2 (paper: 0.005 over 40 epochs; use 0.2/E for E epochs)")
     p.add_argument("--restart", action="store_true", help="ignore an existing checkpoint.pt in --out")
 
 
@@ -204,6 +206,7 @@ def run(args) -> int:
         metrics = {k: round(v, 5) for k, v in h.items() if isinstance(v, float)}
         save_weights(model, out / f"{args.model}.pt", meta={
             "epochs": epoch, "epochs_planned": args.epochs, "batch_size": args.batch_size, "lr": args.lr,
+            "kl_per_epoch": args.kl_per_epoch,
             "seed": args.seed, "metrics": metrics, "data": data_summary, "size_mb": round(size_mb(model), 2),
             "licences": "trained on bootstrap grasps on YCB objects (CC BY 4.0, Calli et al. 2015) and the "
                         "built-in procedural objects (ours); Anny body model (Apache-2.0 / CC0)"})
@@ -211,7 +214,10 @@ def run(args) -> int:
                                                                       "val_marker_err_cm", "kl"))
         tqdm.write(f"epoch {epoch}: {msg}")
 
-    train(model, tr, args.epochs, val=va, batch_size=args.batch_size, weights=None, device=args.device,
+    from saga.grasp.vae import LossWeights
+
+    train(model, tr, args.epochs, val=va, batch_size=args.batch_size,
+          weights=LossWeights(kl_per_epoch=args.kl_per_epoch), device=args.device,
           seed=args.seed, optimizer=optimizer, start_epoch=start_epoch, history=history,
           on_epoch_end=on_epoch_end, progress=lambda **kw: tqdm(**kw, dynamic_ncols=True),
           time_limit_s=args.time_limit * 60 if args.time_limit else None)
