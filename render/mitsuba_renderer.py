@@ -131,13 +131,17 @@ class Renderer:
 
     resolution: (W, H) of every rendered camera; each camera's K is rescaled from its
     own (width, height). vertex_colors: mesh name -> (V, 3) linear RGB overriding that
-    mesh's material (used for contact-map views).
+    mesh's material (used for contact-map views). hide_head: camera name -> radius (m):
+    for that (egocentric) camera, body triangles with a vertex closer than the radius to
+    the camera centre are dropped (made degenerate), so it does not see the inside of the
+    head; default {"first": 0.15}. Labels of that camera follow the same geometry.
     """
 
     def __init__(self, scene: AnimatedScene, resolution: tuple[int, int] = (320, 240), spp: int = 16,
                  seed: int = 0, cameras: Optional[Sequence[str]] = None, max_depth: int = 4,
                  variant: Optional[str] = None, vertex_colors: Optional[dict[str, np.ndarray]] = None,
-                 add_ground: bool = True, sampler: Optional[str] = None):
+                 add_ground: bool = True, sampler: Optional[str] = None,
+                 hide_head: Optional[dict[str, float]] = None):
         self.variant = select_variant(variant)
         import mitsuba as mi
 
@@ -161,6 +165,8 @@ class Renderer:
         self.vertex_colors = vertex_colors or {}
         self.frame = -1
         self._cam_rays: dict = {}
+        self.hide_head = {"first": 0.15} if hide_head is None else dict(hide_head)
+        self._hidden_for: Optional[str] = None  # camera whose head culling is currently applied
 
         meshes = list(scene.meshes)
         if add_ground and not any(m.segment == "ground" for m in meshes):
@@ -284,7 +290,10 @@ class Renderer:
             raise IndexError(f"frame {t} outside [0, {self.scene.num_frames})")
         if t == self.frame:
             return
+        restore = self._hidden_for is not None
         for tr in self.tracks:
+            if restore and tr.mesh.segment in BODY_SEGMENTS:
+                self.params[f"{tr.key}.faces"] = self._ubuf(tr.mesh.faces)
             if tr.animated or self.frame < 0:
                 V = np.ascontiguousarray(tr.mesh.world_vertices(t), dtype=np.float32)
                 self.params[f"{tr.key}.vertex_positions"] = self._fbuf(V)
@@ -292,11 +301,32 @@ class Renderer:
             self.params[f"{key}.to_world"] = mi.ScalarTransform4f(mitsuba_to_world(c.world_to_cam[t]).tolist())
         self.params.update()
         self.frame = t
+        self._hidden_for = None
+
+    def _prepare(self, camera: str) -> None:
+        """Apply (or undo) the head culling that `camera` needs; one params.update() on a change."""
+        want = camera if camera in self.hide_head else None
+        if want == self._hidden_for:
+            return
+        eye = np.linalg.inv(self.world_to_cam(camera))[:3, 3] if want else None
+        for tr in self.tracks:
+            if tr.mesh.segment not in BODY_SEGMENTS:
+                continue
+            F = np.asarray(tr.mesh.faces)
+            if want:
+                near = np.linalg.norm(tr.mesh.world_vertices(self.frame) - eye, axis=1) < self.hide_head[want]
+                F = np.where(near[F].any(1, keepdims=True), 0, F)  # degenerate triangles are never hit
+            self.params[f"{tr.key}.faces"] = self._ubuf(F)
+            # Mitsuba rebuilds a mesh's BVH only when its vertex_positions change
+            self.params[f"{tr.key}.vertex_positions"] = self._fbuf(tr.mesh.world_vertices(self.frame))
+        self.params.update()
+        self._hidden_for = want
 
     def rgb(self, camera: str, spp: Optional[int] = None) -> np.ndarray:
         """(H, W, 3) float32 linear RGB of the current frame; seed = self.seed + frame."""
         import drjit as dr
         mi = self.mi
+        self._prepare(camera)
         seed = dr.opaque(mi.UInt32, self.seed + self.frame) if self.variant.startswith("llvm") else self.seed + self.frame
         img = mi.render(self.mi_scene, sensor=self._sensors[camera], spp=spp or self.spp, seed=seed)
         return np.array(img, dtype=np.float32)[..., :3]
@@ -315,6 +345,7 @@ class Renderer:
         """
         import drjit as dr
         mi = self.mi
+        self._prepare(camera)
         W, H = self.width, self.height
         if camera not in self._cam_rays:
             self._cam_rays[camera] = camera_rays(self.K[camera], W, H)
@@ -407,6 +438,7 @@ class Renderer:
 
     def bare_render(self, camera: str) -> np.ndarray:
         """mi.render of the current state without any update or label pass (benchmark baseline)."""
+        self._prepare(camera)
         return np.array(self.mi.render(self.mi_scene, sensor=self._sensors[camera], spp=self.spp, seed=self.seed))
 
 

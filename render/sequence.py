@@ -22,6 +22,9 @@ from scenes.scene import SEGMENT_IDS, AnimatedScene
 DEFAULT_RESOLUTION = (320, 240)
 DEFAULT_SPP = 16
 FORMAT = "saga-synth-render/1"
+# Occlusion tolerance (m) per keypoint track: surface markers 2 cm; joints sit inside the body,
+# up to ~15 cm under the skin, so a smaller tolerance would call every joint occluded.
+DEFAULT_KEYPOINT_TOLERANCE = {"joints": 0.15, "*": 0.02}
 
 
 def to_srgb8(rgb: np.ndarray) -> np.ndarray:
@@ -47,18 +50,21 @@ def keypoint_visibility(uv: np.ndarray, z: np.ndarray, depth: np.ndarray, tolera
 def render_sequence(scene: AnimatedScene, out_dir, cameras: Optional[Sequence[str]] = None,
                     resolution: tuple[int, int] = DEFAULT_RESOLUTION, spp: int = DEFAULT_SPP, seed: int = 0,
                     progress: bool = True, frames: Optional[Sequence[int]] = None,
-                    keypoint_tolerance: float | dict[str, float] = 0.02, contact_view: bool = True,
+                    keypoint_tolerance: float | dict[str, float] | None = None, contact_view: bool = True,
                     variant: Optional[str] = None) -> dict:
     """Render RGB + labels for every frame and camera into out_dir; returns timings in seconds.
 
-    keypoint_tolerance: occlusion tolerance in metres, or per keypoint track name
-    (points inside the body, e.g. joints, need a larger one than surface markers).
+    keypoint_tolerance: occlusion tolerance in metres, or per keypoint track name with "*" as the
+    default (points inside the body, e.g. joints, need a larger one than surface markers);
+    None: DEFAULT_KEYPOINT_TOLERANCE.
     """
     t_start = time.perf_counter()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     r = Renderer(scene, resolution=resolution, spp=spp, seed=seed, cameras=cameras, variant=variant)
     cams = [c.name for c in r.cameras]
+    # cameras without head culling first: at most one extra geometry update per frame
+    order = sorted(cams, key=lambda c: c in r.hide_head)
     frame_ids = list(range(scene.num_frames)) if frames is None else [int(f) for f in frames]
     timings = {"build_s": time.perf_counter() - t_start, "update_s": 0.0, "rgb_s": 0.0, "labels_s": 0.0,
                "write_s": 0.0}
@@ -77,7 +83,7 @@ def render_sequence(scene: AnimatedScene, out_dir, cameras: Optional[Sequence[st
         t0 = time.perf_counter()
         r.set_frame(t)
         timings["update_s"] += time.perf_counter() - t0
-        for c in cams:
+        for c in order:
             t0 = time.perf_counter()
             rgb = r.rgb(c)
             t1 = time.perf_counter()
@@ -99,7 +105,7 @@ def render_sequence(scene: AnimatedScene, out_dir, cameras: Optional[Sequence[st
                 pc = P @ M[:3, :3].T + M[:3, 3]
                 z = pc[:, 2]
                 uv = (pc[:, :2] / np.where(np.abs(z) < 1e-9, 1e-9, z)[:, None]) @ K[:2, :2].T + K[:2, 2]
-                tol = keypoint_tolerance.get(name, 0.02) if isinstance(keypoint_tolerance, dict) else keypoint_tolerance
+                tol = _tolerance(keypoint_tolerance, name)
                 vis = keypoint_visibility(uv, z, lab["depth"], tol)
                 a = kp_ann[name]["cameras"][c]
                 a["uv"].append(uv.round(3).tolist())
@@ -119,6 +125,7 @@ def render_sequence(scene: AnimatedScene, out_dir, cameras: Optional[Sequence[st
                         "K": r.K[c].tolist(),
                         "world_to_cam": np.asarray(scene.camera(c).world_to_cam)[frame_ids].tolist()} for c in cams},
         "keypoints": kp_ann,
+        "keypoint_tolerance_m": {n: _tolerance(keypoint_tolerance, n) for n in scene.keypoints},
         "object_pose": _object_poses(scene, frame_ids),
         "contact": _contact_summary(scene, frame_ids, pix_counts),
         "metadata": scene.metadata,
@@ -136,6 +143,13 @@ def render_sequence(scene: AnimatedScene, out_dir, cameras: Optional[Sequence[st
     timings["per_frame_per_camera_s"] = (timings["rgb_s"] + timings["labels_s"] + timings["write_s"]
                                          + timings["update_s"]) / max(1, len(frame_ids) * len(cams))
     return timings
+
+
+def _tolerance(spec, name: str) -> float:
+    spec = DEFAULT_KEYPOINT_TOLERANCE if spec is None else spec
+    if isinstance(spec, dict):
+        return float(spec.get(name, spec.get("*", 0.02)))
+    return float(spec)
 
 
 def _object_poses(scene: AnimatedScene, frame_ids) -> dict:

@@ -199,3 +199,22 @@ def test_contact_view(scene, tmp_path):
     assert sorted(p.name for p in tmp_path.glob("*.png")) == ["0000.png", "0001.png"]
     col = contact_colors(np.array([0.0, 1.0]))
     assert col.shape == (2, 3) and col[1].sum() > col[0].sum()
+
+
+def test_egocentric_camera_hides_the_head():
+    """A first-person camera inside the head sees the inside of the body unless the head is culled."""
+    s = toy_scene(2, W, H)
+    eye = (BODY_XY[0], BODY_XY[1], 1.45)  # inside the capsule's top
+    s.cameras[0].world_to_cam = np.repeat(look_at(eye, BALL_CENTER)[None], 2, 0)
+    seen = Renderer(s, resolution=(W, H), spp=1, hide_head={}).labels("first")
+    assert np.all(np.isin(seen["segmentation"], list(BODY_IDS))) and seen["depth"].max() < 0.7  # ball: 0.86 m
+    r = Renderer(s, resolution=(W, H), spp=1, hide_head={"first": 0.3})
+    for t in (0, 1):
+        r.set_frame(t)
+        third_before = r.labels("third")
+        lab = r.labels("first")
+        assert SEGMENT_IDS["object"] in lab["segmentation"] and SEGMENT_IDS["support"] in lab["segmentation"]
+        # culling is undone for the other cameras
+        np.testing.assert_array_equal(r.labels("third")["segmentation"], third_before["segmentation"])
+        assert r.labels("third")["segmentation"][pixel_of(s, "third", (BODY_XY[0], BODY_XY[1] - 0.18, 1.3))[:2]] \
+            == SEGMENT_IDS["body"]

@@ -26,13 +26,25 @@ def sequence_dirs(path: Path) -> list[Path]:
     return seqs
 
 
-def load_scene(seq_dir: Path):
+def load_scene(seq_dir: Path, resolution=None, cameras=None):
+    """The lead's synth.sequence_io.load_scene, passed the resolution/cameras it accepts."""
+    import inspect
+
     try:
         from synth.sequence_io import load_scene as _load
     except ImportError as exc:
         raise RuntimeError("synth.sequence_io.load_scene is missing: cannot build a scene from motion.npz "
                            f"({exc})") from exc
-    return _load(seq_dir)
+    try:
+        params = inspect.signature(_load).parameters
+    except (TypeError, ValueError):
+        params = {}
+    kw = {}
+    if "resolution" in params and resolution:
+        kw["resolution"] = tuple(resolution)
+    if "cameras" in params and cameras:
+        kw["cameras"] = tuple(cameras)
+    return _load(seq_dir, **kw)
 
 
 def add_arguments(p) -> None:
@@ -65,7 +77,7 @@ def run(args) -> int:
             print(f"{seq.name}: already rendered, skipped")
             continue
         try:
-            scene = load_scene(seq)
+            scene = load_scene(seq, resolution=res, cameras=cams)
             have = {c.name for c in scene.cameras}
             use = [c for c in cams if c in have] if cams else None
             if cams and not use:
