@@ -1,0 +1,133 @@
+"""GraspPose-Opt loss terms (SAGA Eq. 4-6 and the ground term), batched, per sample.
+
+Every function returns a (B,) tensor (one value per sample) so that the optimizer can
+keep the best iterate and stop early per sample. d(x, Y) is the squared distance to
+the nearest point of Y as in the paper. Units: metres.
+"""
+from __future__ import annotations
+
+import torch
+
+
+def nearest(x: torch.Tensor, y: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(B, N, 3), (B, M, 3) -> squared distance (B, N) to and index (B, N) of the nearest y.
+
+    The index search runs without autograd (chunked); the distance of the chosen pairs is
+    then recomputed with gradients, so backward costs O(N) instead of O(N M).
+    """
+    with torch.no_grad():
+        idx = torch.cat([torch.cdist(xc, y).argmin(dim=-1) for xc in x.split(4096, dim=1)], 1)
+    yn = torch.gather(y, 1, idx[..., None].expand(-1, -1, 3))
+    return (x - yn).square().sum(-1), idx
+
+
+def marker_fit_loss(markers: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """E_fit's data term |M_hat - M(Theta)| (L1), (B, N, 3) each -> (B,), summed over markers."""
+    return (markers - target).abs().sum(dim=(1, 2))
+
+
+def pose_l2(*poses: torch.Tensor) -> torch.Tensor:
+    """alpha_theta |theta|^2 without the weight: each (B, ..., 3) -> (B,)."""
+    return sum(p.square().flatten(1).sum(1) for p in poses)
+
+
+def object_contact_loss(obj_points: torch.Tensor, obj_contact: torch.Tensor, body_verts: torch.Tensor,
+                        markers: torch.Tensor, marker_contact: torch.Tensor,
+                        w_obj: float = 15.0, w_marker: float = 15.0) -> torch.Tensor:
+    """Eq. 5: alpha_o sum_o C_o d(o, V_B) + alpha_m sum_m C_m d(m, O).
+
+    obj_points (B, O, 3), obj_contact (B, O) in [0, 1], body_verts (B, V, 3) the body
+    vertices considered (the hand region in practice), markers (B, N, 3), marker_contact (B, N).
+    """
+    d_o, _ = nearest(obj_points, body_verts)
+    d_m, _ = nearest(markers, obj_points)
+    return w_obj * (obj_contact * d_o).sum(1) + w_marker * (marker_contact * d_m).sum(1)
+
+
+def hand_collision_loss(sdf_values: torch.Tensor, sigma: float = 0.0) -> torch.Tensor:
+    """First term of Eq. 6 without its weight: sum_b max(-S(b, O), sigma_b) - sigma_b.
+
+    sdf_values: (B, N) object signed distance at the hand vertices (negative inside).
+    Only penetration deeper than sigma is penalized (the constant is dropped).
+    """
+    return torch.relu(-sdf_values - sigma).sum(1)
+
+
+def object_point_collision_loss(obj_points: torch.Tensor, hand_verts: torch.Tensor, hand_normals: torch.Tensor,
+                                sigma: float = 0.0) -> torch.Tensor:
+    """Second term of Eq. 6: sum_o max(-S(o, V_h), sigma_o) - sigma_o.
+
+    S(o, V_h) = (o - v) . n_v for the nearest hand vertex v with outward normal n_v:
+    object points inside the hand surface get a negative value. (B, O, 3), (B, H, 3), (B, H, 3).
+    """
+    _, idx = nearest(obj_points, hand_verts)
+    v = torch.gather(hand_verts, 1, idx[..., None].expand(-1, -1, 3))
+    n = torch.gather(hand_normals, 1, idx[..., None].expand(-1, -1, 3))
+    s = ((obj_points - v) * n).sum(-1)
+    near = (obj_points - v).norm(dim=-1) < 0.02  # the sign is meaningless far from the hand
+    return (torch.relu(-s - sigma) * near).sum(1)
+
+
+def near_subset(points: torch.Tensor, anchor: torch.Tensor, k: int) -> torch.Tensor:
+    """Indices (B, k) of the k points (B, O, 3) nearest to anchor (B, 3): the object points
+    that can touch the hand, so collision terms need not scan all O points every step."""
+    k = min(k, points.shape[1])
+    return (points - anchor[:, None]).norm(dim=-1).topk(k, dim=1, largest=False).indices
+
+
+def gather_points(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """(B, O, C), (B, k) -> (B, k, C)."""
+    return torch.gather(x, 1, idx[..., None].expand(-1, -1, x.shape[-1]))
+
+
+def ground_contact_loss(feet_verts: torch.Tensor) -> torch.Tensor:
+    """E_cont^g without its weight: sum_v |h(v)| over (B, Nf, 3) foot (sole) vertices."""
+    return feet_verts[..., 2].abs().sum(1)
+
+
+def below_ground_loss(verts: torch.Tensor) -> torch.Tensor:
+    """sum_v max(-z, 0): nothing under the floor. (B, N, 3) -> (B,)."""
+    return torch.relu(-verts[..., 2]).sum(1)
+
+
+def support_collision_loss(verts: torch.Tensor, box_lo: torch.Tensor, box_hi: torch.Tensor,
+                           margin: float = 0.005) -> torch.Tensor:
+    """sum_v depth(v) inside the support's box grown by margin. (B, N, 3), (B, 3), (B, 3) -> (B,)."""
+    from saga.grasp.sdf import box_penetration
+
+    return box_penetration(verts, box_lo, box_hi, margin).sum(1)
+
+
+def attraction_loss(sdf_values: torch.Tensor, mask: torch.Tensor, radius: float = 0.02) -> torch.Tensor:
+    """Heuristic hand contact (SAGA appendix, E_cont^h): pull masked vertices within `radius`
+    of the surface onto it. sdf_values (B, N), mask (B, N) or (N,) float/bool -> (B,)."""
+    near = (sdf_values < radius) & (sdf_values > -0.01)
+    return (sdf_values.clamp(min=0).square() * near * mask).sum(1)
+
+
+def part_contact_loss(sdf_values: torch.Tensor, part_masks: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """Each weighted part touches: sum_k w_k max(min_{v in part k} S(v), 0)^2.
+
+    sdf_values (B, N); part_masks (K, N) bool; weights (B, K). Only the part's closest
+    vertex gets a gradient, so a finger flexes until its nearest pad touches.
+    """
+    big = torch.full_like(sdf_values, 1.0)
+    mins = torch.stack([torch.where(m[None], sdf_values, big).min(dim=1).values for m in part_masks], 1)  # (B, K)
+    return (weights * mins.clamp(min=0).square()).sum(1)
+
+
+def com_support_loss(com_xy: torch.Tensor, feet_xy: torch.Tensor, radius: float = 0.04) -> torch.Tensor:
+    """Centre of mass over the support polygon, approximated by a disc of `radius` around the
+    centre of the two feet. (B, 2), (B, Nf, 2) -> (B,) squared excess distance."""
+    centre = feet_xy.mean(1)
+    return torch.relu((com_xy - centre).norm(dim=-1) - radius).square()
+
+
+def vertex_normals(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+    """(B, V, 3), (F, 3) -> (B, V, 3) area-weighted unit vertex normals."""
+    v0, v1, v2 = (verts[:, faces[:, k]] for k in range(3))
+    fn = torch.cross(v1 - v0, v2 - v0, dim=-1)
+    n = torch.zeros_like(verts)
+    for k in range(3):
+        n = n.index_add(1, faces[:, k], fn)
+    return torch.nn.functional.normalize(n, dim=-1)

@@ -1,0 +1,318 @@
+"""GraspPose-Opt (SAGA Sec. 3.1, Eq. 3-6, appendix Alg. WholeGrasp-Opt), batched.
+
+Three Adam stages, global to local:
+  1. transl, global_orient          -> E_fit                       (300 steps, lr 0.016)
+  2. + phenotype, body_pose         -> E_fit                       (400 steps, lr 0.012)
+  3. body_pose, hands, eyes         -> E_fit + E_colli + E_cont^o + E_cont^g (+ support) (500, 0.008)
+Default weights are the appendix's {alpha_cont^o, alpha_cont^m, alpha_colli^O, alpha_colli^B,
+alpha_theta} = {15, 15, 100, 200, 0.0005}. Anny is in metres like SMPL-X, so the weights
+carry over unscaled; alpha_theta multiplies |theta|^2 of Anny's local-bone axis-angles
+(SMPL-X's is on VPoser's latent; the learned body prior, when `saga.body.priors` exists,
+is added with `w_prior`). The hand synergy space replaces MANO's PCA: hands are
+optimized as axis-angles inside box limits (`hand_limit_loss`).
+Per sample: the best iterate (lowest stage objective) is kept and a sample stops once
+its objective has not improved by `tol` for `patience` steps.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+import torch
+
+from saga.body.model import BODY_BONES, HAND_BONES, BodyModel, BodyParams
+from saga.grasp import losses as L
+from saga.grasp.parts import PARTS, GraspParts, grasp_parts
+from saga.grasp.sdf import ObjectSDF, to_object_frame
+
+
+@dataclass
+class ObjectGeometry:
+    """The object and its support as the losses see them (batch B, world frame)."""
+    points: torch.Tensor  # (B, O, 3) surface points (O = 2048)
+    normals: torch.Tensor  # (B, O, 3) outward unit normals
+    sdf: ObjectSDF  # canonical-frame signed distance
+    pose: torch.Tensor  # (B, 4, 4) object canonical -> world
+    support_lo: Optional[torch.Tensor] = None  # (B, 3) support box corners (world), or None
+    support_hi: Optional[torch.Tensor] = None
+
+    @classmethod
+    def from_object(cls, points: np.ndarray, normals: np.ndarray, sdf: ObjectSDF, poses: np.ndarray,
+                    support_boxes: Optional[np.ndarray] = None, device="cpu") -> "ObjectGeometry":
+        """points/normals (O, 3) canonical; poses (B, 4, 4); support_boxes (B, 2, 3) world AABBs or None."""
+        T = torch.as_tensor(np.asarray(poses), dtype=torch.float32, device=device)
+        p = torch.as_tensor(points, dtype=torch.float32, device=device)
+        n = torch.as_tensor(normals, dtype=torch.float32, device=device)
+        R, t = T[:, :3, :3], T[:, :3, 3]
+        wp = torch.einsum("bij,nj->bni", R, p) + t[:, None]
+        wn = torch.einsum("bij,nj->bni", R, n)
+        lo = hi = None
+        if support_boxes is not None:
+            sb = torch.as_tensor(np.asarray(support_boxes), dtype=torch.float32, device=device)
+            lo, hi = sb[:, 0], sb[:, 1]
+        return cls(wp, wn, sdf.to(device), T, lo, hi)
+
+    def index(self, idx) -> "ObjectGeometry":
+        return ObjectGeometry(self.points[idx], self.normals[idx], self.sdf, self.pose[idx],
+                              None if self.support_lo is None else self.support_lo[idx],
+                              None if self.support_hi is None else self.support_hi[idx])
+
+    def query(self, world_points: torch.Tensor) -> torch.Tensor:
+        """(B, N, 3) world -> (B, N) object signed distance."""
+        return self.sdf.query(to_object_frame(world_points, self.pose))
+
+
+@dataclass
+class GraspOptConfig:
+    steps: tuple = (300, 400, 500)
+    lrs: tuple = (0.016, 0.012, 0.008)
+    w_cont_o: float = 15.0  # alpha_cont^o
+    w_cont_m: float = 15.0  # alpha_cont^m
+    w_colli_o: float = 100.0  # alpha_colli^O (object points inside the hand)
+    w_colli_b: float = 200.0  # alpha_colli^B (hand vertices inside the object)
+    w_theta: float = 0.0005  # alpha_theta
+    w_ground: float = 1.0  # alpha_cont (feet heights), per sole vertex (mean over soles x 100)
+    w_support: float = 200.0  # body vertices inside the support box (not in the paper)
+    w_prior: float = 0.0005  # learned body-pose prior nll, when available
+    w_hand_limit: float = 1.0
+    sigma_b: float = 0.001  # m, tolerated hand-in-object depth
+    sigma_o: float = 0.001  # m, tolerated object-in-hand depth
+    fit_shape: bool = True  # stage 2 also fits the phenotype
+    patience: int = 40
+    tol: float = 1e-5  # relative improvement that resets the patience counter
+    device: str = "cpu"
+    extra: dict = field(default_factory=dict)
+
+
+# Box limits for the right/left hand's local-bone axis-angles (radians). Fingers 2-5 flex about
+# +x (measured on Anny: +x moves the tip along the palm normal), the thumb closes about -z.
+def _hand_limits() -> tuple[torch.Tensor, torch.Tensor]:
+    lo = torch.zeros(19, 3)
+    hi = torch.zeros(19, 3)
+    names = HAND_BONES["R"]
+    for i, n in enumerate(names):
+        b = n.split(".")[0]
+        if b.startswith("metacarpal"):
+            lo[i] = torch.tensor([-0.05, -0.05, -0.08]); hi[i] = torch.tensor([0.25, 0.05, 0.08])
+        elif b == "finger1-1":
+            lo[i] = torch.tensor([-0.6, -0.6, -1.0]); hi[i] = torch.tensor([0.8, 0.6, 0.4])
+        elif b.startswith("finger1-"):
+            lo[i] = torch.tensor([-0.3, -0.3, -1.1]); hi[i] = torch.tensor([0.3, 0.3, 0.3])
+        elif b.endswith("-1"):
+            lo[i] = torch.tensor([-0.2, -0.1, -0.3]); hi[i] = torch.tensor([1.6, 0.1, 0.3])
+        else:
+            lo[i] = torch.tensor([-0.1, -0.08, -0.1]); hi[i] = torch.tensor([1.8, 0.08, 0.1])
+    return lo, hi
+
+
+HAND_LO, HAND_HI = _hand_limits()
+
+
+def hand_limit_loss(hand: torch.Tensor) -> torch.Tensor:
+    """(B, 19, 3) -> (B,) squared excess over the finger box limits."""
+    lo, hi = HAND_LO.to(hand), HAND_HI.to(hand)
+    return (torch.relu(lo - hand) + torch.relu(hand - hi)).square().flatten(1).sum(1)
+
+
+# Knees flex about +x only; the other body bones get an L2 pull to the rest pose.
+_KNEES = [BODY_BONES.index(f"lowerleg01.{s}") for s in "LR"]
+
+
+def body_limit_loss(body_pose: torch.Tensor) -> torch.Tensor:
+    k = body_pose[:, _KNEES]
+    return (torch.relu(-k[..., 0]).square() + k[..., 1:].square().sum(-1)).sum(1)
+
+
+def _body_prior():
+    try:
+        from saga.body.priors import BodyPosePrior
+
+        return BodyPosePrior.load()
+    except Exception:  # noqa: BLE001 - priors not available: L2 + limits only
+        return None
+
+
+class Evaluator:
+    """One body evaluation per step returning the vertex groups the losses use.
+
+    With `freeze_shape` the rest bones and rest vertices are computed once (the phenotype
+    is not optimized), which saves about a third of each step.
+    """
+
+    def __init__(self, bm: BodyModel, parts: GraspParts, groups: dict[str, torch.Tensor]):
+        self.bm, self.parts = bm, parts
+        self.names = list(groups)
+        self.sizes = [int(groups[k].numel()) for k in self.names]
+        self.ids = torch.cat([groups[k].to(bm.device) for k in self.names])
+        self._cache = None
+
+    def freeze_shape(self, phenotype: torch.Tensor):
+        with torch.no_grad():
+            c = self.bm.blend_coeffs(phenotype)
+            self._cache = (self.bm.rest_bones(c), self.bm.rest_vertices(c, self.ids))
+
+    def unfreeze(self):
+        self._cache = None
+
+    def __call__(self, p: BodyParams) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+        bm = self.bm
+        if self._cache is None:
+            out = bm(p, vertex_ids=self.ids)
+            v, poses = out.vertices, out.bone_poses
+        else:
+            from anny.utils import kinematics
+
+            m = bm.anny
+            rest, rv = self._cache
+            D = bm.delta_transforms(p)
+            T, poses = kinematics.forward_kinematic((m.kinematic_chain_levels, m.kinematic_chain_indices),
+                                                    rest, D, "local-bone", m.reference_bone_orientations)
+            v = bm.skin(T, rv, self.ids)
+        return dict(zip(self.names, torch.split(v, self.sizes, dim=1))), poses
+
+
+class _Tracker:
+    """Best iterate and early stopping per sample."""
+
+    def __init__(self, p: BodyParams, patience: int, tol: float):
+        self.best = p.detach()
+        B = p.batch_size
+        self.best_loss = torch.full((B,), float("inf"), device=p.transl.device)
+        self.stale = torch.zeros(B, dtype=torch.long, device=p.transl.device)
+        self.patience, self.tol = patience, tol
+
+    def update(self, p: BodyParams, loss: torch.Tensor) -> torch.Tensor:
+        loss = loss.detach()
+        better = loss < self.best_loss * (1 - self.tol) - 1e-12
+        improved = loss < self.best_loss
+        for k, v in p.tensors().items():
+            b = getattr(self.best, k)
+            b[improved] = v.detach()[improved]
+        self.best_loss = torch.where(improved, loss, self.best_loss)
+        self.stale = torch.where(better, torch.zeros_like(self.stale), self.stale + 1)
+        return self.stale < self.patience  # active samples
+
+    def restore_frozen(self, p: BodyParams, active: torch.Tensor):
+        with torch.no_grad():
+            for k, v in p.tensors().items():
+                v[~active] = getattr(self.best, k)[~active]
+
+
+_DEBUG = bool(__import__("os").environ.get("GRASP_DEBUG"))
+
+
+def run_stage(p: BodyParams, names: list[str], steps: int, lr: float, objective, patience: int, tol: float,
+              log: Optional[list] = None) -> BodyParams:
+    """Adam on the named fields of p minimizing objective(p) -> (B,); returns the best iterate."""
+    p = p.detach()
+    p.requires_grad_(names)
+    opt = torch.optim.Adam([getattr(p, n) for n in names], lr=lr)
+    # the paper gives initial rates; decay them (cosine to 10%) so L1 fits settle
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda i: 0.1 + 0.45 * (1 + np.cos(np.pi * min(i / max(steps, 1), 1))))
+    tr = _Tracker(p, patience, tol)
+    active = torch.ones(p.batch_size, dtype=torch.bool, device=p.transl.device)
+    for it in range(steps):
+        opt.zero_grad(set_to_none=True)
+        loss = objective(p)
+        active = tr.update(p, loss) & active
+        if not bool(active.any()):
+            break
+        (loss * active).sum().backward()
+        for n in names:
+            gr = getattr(p, n).grad
+            bad = ~torch.isfinite(gr).flatten(1).all(1)
+            if bool(bad.any()):
+                gr[bad] = 0.0  # a sample with a non-finite gradient stops moving
+                active = active & ~bad
+                if _DEBUG:
+                    print("non-finite grad", n, it, bad.nonzero().flatten().tolist(), loss.detach()[bad].tolist())
+        opt.step()
+        sched.step()
+        tr.restore_frozen(p, active)
+        if log is not None and it % 50 == 0:
+            log.append((it, float(loss.detach().mean())))
+    with torch.no_grad():
+        tr.update(p, objective(p))
+    return tr.best.detach()
+
+
+def grasp_pose_opt(bm: BodyModel, obj: ObjectGeometry, target_markers: torch.Tensor, marker_contact: torch.Tensor,
+                   object_contact: torch.Tensor, init: Optional[BodyParams] = None,
+                   config: Optional[GraspOptConfig] = None) -> tuple[BodyParams, dict]:
+    """GraspPose-Opt: fit Anny to sampled markers and contacts (Alg. WholeGrasp-Opt).
+
+    target_markers (B, 143, 3) world; marker_contact (B, 143) and object_contact (B, O)
+    contact probabilities in [0, 1] (O = obj.points.shape[1]); init: starting BodyParams
+    (None: rest pose standing at the markers' centroid). Returns the optimized BodyParams
+    and info {'loss': (B,), 'marker_err': (B,) mean marker error m, 'terms': dict of (B,)}.
+    """
+    cfg = config or GraspOptConfig()
+    dev = target_markers.device
+    parts = grasp_parts(dev)
+    B = target_markers.shape[0]
+    if target_markers.shape[1] != parts.markers.numel():
+        raise ValueError(f"target_markers has {target_markers.shape[1]} markers; the grasp143 layout has "
+                         f"{parts.markers.numel()}")
+    if init is None:
+        init = BodyParams.zeros(B, device=dev)
+        init.transl = target_markers.mean(1).detach().clone()
+    prior = _body_prior()
+    rh_sub = parts.rhand  # all right-hand vertices
+    ev = Evaluator(bm, parts, {"markers": parts.markers, "hand": rh_sub, "soles": parts.soles, "body": parts.body})
+    faces = parts.rhand_faces.to(dev)
+
+    def fit(p, out):
+        e = L.marker_fit_loss(out["markers"], target_markers)
+        e = e + cfg.w_theta * L.pose_l2(p.body_pose, p.right_hand, p.left_hand)
+        if prior is not None:
+            e = e + cfg.w_prior * prior.nll(p.body_pose)
+        return e
+
+    def e_fit(p):
+        out, _ = ev(p)
+        return fit(p, out)
+
+    def e_opt(p):
+        out, _ = ev(p)
+        hand = out["hand"]
+        terms = full_terms(p, out)
+        return (fit(p, out) + terms["cont"] + cfg.w_colli_b * terms["colli_b"] + cfg.w_colli_o * terms["colli_o"]
+                + cfg.w_ground * terms["ground"] + cfg.w_support * terms["support"]
+                + cfg.w_hand_limit * (hand_limit_loss(p.right_hand) + hand_limit_loss(p.left_hand)))
+
+    def full_terms(p, out):
+        hand = out["hand"]
+        sd = obj.query(hand)
+        normals = L.vertex_normals(hand, faces)
+        t = {
+            "cont": L.object_contact_loss(obj.points, object_contact, hand, out["markers"], marker_contact,
+                                          cfg.w_cont_o, cfg.w_cont_m),
+            "colli_b": L.hand_collision_loss(sd, cfg.sigma_b),
+            "colli_o": L.object_point_collision_loss(obj.points, hand, normals.detach(), cfg.sigma_o),
+            "ground": 100.0 * L.ground_contact_loss(out["soles"]) / out["soles"].shape[1],
+            "support": torch.zeros(B, device=dev),
+        }
+        if obj.support_lo is not None:
+            allv = torch.cat([out["body"], hand], 1)
+            t["support"] = L.support_collision_loss(allv, obj.support_lo, obj.support_hi)
+        return t
+
+    log: list = []
+    n1, n2, n3 = cfg.steps
+    lr1, lr2, lr3 = cfg.lrs
+    ev.freeze_shape(init.phenotype)
+    p = run_stage(init, ["transl", "global_orient"], n1, lr1, e_fit, cfg.patience, cfg.tol, log)
+    names2 = ["transl", "global_orient", "body_pose"] + (["phenotype"] if cfg.fit_shape else [])
+    if cfg.fit_shape:
+        ev.unfreeze()
+    p = run_stage(p, names2, n2, lr2, e_fit, cfg.patience, cfg.tol, log)
+    ev.freeze_shape(p.phenotype)
+    p = run_stage(p, ["body_pose", "left_hand", "right_hand", "eyes"], n3, lr3, e_opt, cfg.patience, cfg.tol, log)
+    with torch.no_grad():
+        out, _ = ev(p)
+        terms = {k: v.detach() for k, v in full_terms(p, out).items()}
+        err = (out["markers"] - target_markers).norm(dim=-1).mean(1)
+        loss = e_opt(p)
+    ev.unfreeze()
+    return p, {"loss": loss.detach(), "marker_err": err, "terms": terms, "log": log}

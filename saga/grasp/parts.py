@@ -1,0 +1,184 @@
+"""Vertex sets and the 143-marker layout the grasp losses need, derived from Anny once.
+
+Uses `saga.body.markers` (marker set 'grasp143', named vertex sets) when that module is
+present; otherwise derives equivalent sets here from Anny's skinning weights and the
+rest-pose geometry (documented per field). Everything is computed in the rest pose
+with the default phenotype, so the ids are the same for every body shape.
+"""
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from saga.body.model import HAND_BONES, BodyModel, BodyParams
+
+FINGERS = ("thumb", "index", "middle", "ring", "pinky")
+PARTS = FINGERS + ("palm",)
+
+
+@dataclass
+class GraspParts:
+    rhand: torch.Tensor  # (Nh,) right-hand vertex ids (dominant bone: wrist.R, metacarpals, fingers)
+    rhand_faces: torch.Tensor  # (Fh, 3) triangles over positions in `rhand`
+    part_of: torch.Tensor  # (Nh,) index into PARTS (-1: back of the hand / wrist)
+    palmar: torch.Tensor  # (Nh,) bool: on the gripping side (palm, finger pads, thumb pad)
+    tips: torch.Tensor  # (5,) fingertip vertex ids (thumb..pinky)
+    palm_centre: int  # vertex id at the centre of the palm
+    feet: torch.Tensor  # (Nf,) foot + toe vertex ids, both feet
+    soles: torch.Tensor  # (Ns,) sole vertex ids (lowest 1.2 cm of each foot at rest)
+    sole_side: torch.Tensor  # (Ns,) 0 left, 1 right
+    body: torch.Tensor  # (Nb,) body vertices other than the right hand (collision, centre of mass)
+    markers: torch.Tensor  # (143,) marker vertex ids
+    marker_groups: tuple  # (143,) 'body' | 'face' | 'hand' | 'finger' | 'palm'
+    marker_is_rhand: torch.Tensor  # (143,) bool
+    palm_normal: np.ndarray  # (3,) rest-pose right palm normal (world, rest frame)
+
+    def to(self, device) -> "GraspParts":
+        kw = {k: (v.to(device) if isinstance(v, torch.Tensor) else v) for k, v in self.__dict__.items()}
+        return GraspParts(**kw)
+
+
+def _fps(points: np.ndarray, k: int, seed: int = 0) -> np.ndarray:
+    """Farthest point sampling: (N, 3) -> (k,) indices."""
+    rng = np.random.default_rng(seed)
+    idx = [int(rng.integers(len(points)))]
+    d = np.linalg.norm(points - points[idx[0]], axis=1)
+    for _ in range(k - 1):
+        i = int(d.argmax())
+        idx.append(i)
+        d = np.minimum(d, np.linalg.norm(points - points[i], axis=1))
+    return np.array(idx)
+
+
+def _vertex_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    n = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(n, f[:, k], fn)
+    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+
+
+@functools.lru_cache(maxsize=4)
+def _parts_cpu() -> GraspParts:
+    bm = BodyModel("cpu")
+    lab = bm.bone_labels
+    with torch.no_grad():
+        out = bm(BodyParams.zeros(1), full=True)
+    V = out.vertices[0].numpy().astype(np.float64)
+    J = out.joints[0].numpy()
+    faces = bm.faces.numpy()
+    N = _vertex_normals(V, faces)
+    dom = bm.skin_weights.argmax(1).numpy()
+    bone = lambda n: lab.index(n)  # noqa: E731
+    j = lambda n: J[bone(n)]  # noqa: E731
+
+    hand_bones = [bone(n) for n in HAND_BONES["R"]] + [bone("wrist.R")]
+    rh = np.nonzero(np.isin(dom, hand_bones))[0]
+    pos = -np.ones(len(V), dtype=np.int64)
+    pos[rh] = np.arange(len(rh))
+    fmask = np.all(pos[faces] >= 0, axis=1)
+    rh_faces = pos[faces[fmask]]
+
+    n_palm = np.cross(j("finger2-1.R") - j("finger5-1.R"), j("finger3-1.R") - j("wrist.R"))
+    n_palm /= np.linalg.norm(n_palm)  # points out of the palm (+x, down in the A-pose)
+    part = -np.ones(len(rh), dtype=np.int64)
+    for fi, f in enumerate(range(1, 6)):
+        ids = [bone(f"finger{f}-{k}.R") for k in (1, 2, 3)]
+        part[np.isin(dom[rh], ids)] = fi
+    mc = [bone(f"metacarpal{k}.R") for k in (1, 2, 3, 4)]
+    part[np.isin(dom[rh], mc)] = 5
+    palmar = N[rh] @ n_palm > 0.35
+    # thumb pad faces the index finger rather than the palm normal
+    thumb = part == 0
+    to_index = j("finger2-2.R")[None] - V[rh]
+    to_index /= np.linalg.norm(to_index, axis=1, keepdims=True)
+    palmar[thumb] = np.sum(N[rh][thumb] * to_index[thumb], axis=1) > 0.2
+    palmar &= part >= 0
+    tips = []
+    for f in range(1, 6):
+        ids = np.nonzero(dom == bone(f"finger{f}-3.R"))[0]
+        tips.append(int(ids[np.argmax(np.linalg.norm(V[ids] - j(f"finger{f}-3.R"), axis=1))]))
+    palm_ids = rh[(part == 5) & palmar]
+    centre = V[palm_ids].mean(0)
+    palm_centre = int(palm_ids[np.argmin(np.linalg.norm(V[palm_ids] - centre, axis=1))])
+
+    foot_bones = [i for i, n in enumerate(lab) if n.startswith(("foot.", "toe"))]
+    feet = np.nonzero(np.isin(dom, foot_bones))[0]
+    soles, side = [], []
+    for s, tag in enumerate(("L", "R")):
+        ids = [i for i, n in enumerate(lab) if n.startswith(("foot.", "toe")) and n.endswith(tag)]
+        fv = np.nonzero(np.isin(dom, ids))[0]
+        sv = fv[V[fv, 2] < V[fv, 2].min() + 0.012]
+        soles.append(sv)
+        side.append(np.full(len(sv), s))
+    soles, side = np.concatenate(soles), np.concatenate(side)
+
+    not_rh = np.setdiff1d(np.arange(len(V)), rh)
+    body = not_rh[_fps(V[not_rh], 1500, seed=1)]
+
+    markers, groups = _markers(V, N, dom, lab, rh, part, palmar)
+    return GraspParts(
+        rhand=torch.from_numpy(rh), rhand_faces=torch.from_numpy(rh_faces), part_of=torch.from_numpy(part),
+        palmar=torch.from_numpy(palmar), tips=torch.tensor(tips), palm_centre=palm_centre,
+        feet=torch.from_numpy(feet), soles=torch.from_numpy(soles), sole_side=torch.from_numpy(side),
+        body=torch.from_numpy(body), markers=torch.from_numpy(markers), marker_groups=tuple(groups),
+        marker_is_rhand=torch.from_numpy(np.isin(markers, rh)), palm_normal=n_palm,
+    )
+
+
+def _markers(V, N, dom, lab, rh, part, palmar):
+    """143 markers: 'grasp143' from saga.body.markers, else the paper's layout derived here.
+
+    Fallback layout (per the appendix): 49 body + 14 face + 6 hand-back (3 per hand) +
+    30 finger (one per phalanx, dorsal, both hands) + 44 palm (22 per palm), spread by
+    farthest-point sampling within each region.
+    """
+    try:
+        from saga.body.markers import load_marker_set
+
+        ms = load_marker_set("grasp143")
+        return np.asarray(ms.vertex_ids, dtype=np.int64), list(ms.groups)
+    except Exception:  # noqa: BLE001 - module not written yet or a different layout
+        pass
+    out, groups = [], []
+    head = [i for i, n in enumerate(lab) if n.startswith(("head", "jaw", "eye", "tongue", "neck03"))
+            or "brow" in n or "lip" in n or "cheek" in n or "nose" in n or "lid" in n or "ear" in n]
+    hands = set()
+    for s in ("L", "R"):
+        hands |= {lab.index(n) for n in HAND_BONES[s]} | {lab.index(f"wrist.{s}")}
+    is_head = np.isin(dom, head)
+    is_hand = np.isin(dom, list(hands))
+    body_ids = np.nonzero(~is_head & ~is_hand)[0]
+    face_ids = np.nonzero(is_head & (V[:, 1] < np.median(V[is_head, 1])))[0]  # front half of the head
+    out += list(body_ids[_fps(V[body_ids], 49, 2)]); groups += ["body"] * 49
+    out += list(face_ids[_fps(V[face_ids], 14, 3)]); groups += ["face"] * 14
+    for s in ("L", "R"):
+        bones = {n: lab.index(n) for n in HAND_BONES[s]}
+        mc = [bones[f"metacarpal{k}.{s}"] for k in (1, 2, 3, 4)]
+        mv = np.nonzero(np.isin(dom, mc))[0]
+        c_idx = V[dom == bones[f"finger2-1.{s}"]].mean(0)
+        c_pk = V[dom == bones[f"finger5-1.{s}"]].mean(0)
+        c_mid = V[dom == bones[f"finger3-1.{s}"]].mean(0)
+        c_wr = V[dom == lab.index(f"wrist.{s}")].mean(0)
+        n_p = np.cross(c_idx - c_pk, c_mid - c_wr)
+        n_p = n_p / np.linalg.norm(n_p) * (1 if s == "R" else -1)
+        back = mv[N[mv] @ n_p < -0.35]
+        palm = mv[N[mv] @ n_p > 0.35]
+        out += list(back[_fps(V[back], 3, 4)]); groups += ["hand"] * 3
+        for f in range(1, 6):
+            for k in (1, 2, 3):
+                b = bones[f"finger{f}-{k}.{s}"]
+                ids = np.nonzero(dom == b)[0]
+                c = V[ids].mean(0)
+                dors = ids[N[ids] @ n_p < 0] if f > 1 else ids
+                dors = dors if len(dors) else ids
+                out.append(int(dors[np.argmin(np.linalg.norm(V[dors] - c, axis=1))])); groups.append("finger")
+        out += list(palm[_fps(V[palm], 22, 5)]); groups += ["palm"] * 22
+    return np.array(out, dtype=np.int64), groups
+
+
+def grasp_parts(device="cpu") -> GraspParts:
+    return _parts_cpu().to(device)

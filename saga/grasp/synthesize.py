@@ -1,0 +1,380 @@
+"""Bootstrap whole-body grasp synthesizer (no learned grasp model).
+
+Per candidate (B candidates of one object optimize together):
+1. grasp choice: an object surface point p (outward normal n) and the opposite surface
+   point q = p - w n (w = local thickness, a ray cast). The thumb goes on p, the
+   fingers on q; candidates a right hand can span have w <= 9 cm. Thin parts (w < 3 cm:
+   handles, rims) are preferred (weight ~ exp(-w / 4 cm)) and get a precision grasp
+   (palm 2.5 cm off the surface), thick parts a power grasp (palm on the surface).
+   The approach a (palm normal) is a random direction perpendicular to n, never from
+   below; its angle about n is the wrist roll.
+2. hand placement: the preshaped right hand's frame (palm normal, finger direction),
+   measured once on Anny, is rotated onto (a, -n) and put so that the palm centre sits
+   at the surface along -a from the midpoint of p and q. That wrist pose is the target.
+3. whole-body IK (Adam): root, body pose with the wrist target, soles on z = 0, the
+   centre of mass over the feet, no body-object / body-support penetration, a posture
+   prior (L2 + limits; the learned prior when `saga.body.priors` exists).
+4. finger closing: hand pose (and the body, anchored) with GraspPose-Opt's collision
+   terms plus hand-contact terms: every finger in the grasp type's set and (power) the
+   palm pull their nearest pad vertex onto the surface, palmar vertices within 2 cm are
+   attracted, hand vertices inside the object and object points inside the hand pushed out.
+Diversity: grasp point, approach/roll, stance yaw and distance, body shape (phenotype),
+placement (height, yaw, support).
+"""
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+import torch
+
+from saga.body.model import BODY_BONES, BodyModel, BodyParams, HAND_BONES
+from saga.body.rotations import matrix_to_rot6d, rot6d_to_matrix
+from saga.grasp import losses as L
+from saga.grasp.optimize import Evaluator, ObjectGeometry, body_limit_loss, hand_limit_loss, run_stage, _body_prior
+from saga.grasp.parts import PARTS, grasp_parts
+from saga.grasp.sdf import ObjectSDF
+
+# posture prior weights per body bone (L2 on axis-angles): the reaching arm is free-ish
+_BONE_W = torch.tensor([
+    0.05 if b.endswith(".R") and b.startswith(("clavicle", "shoulder", "upperarm", "lowerarm", "wrist")) else
+    0.5 if b.endswith(".L") and b.startswith(("clavicle", "shoulder", "upperarm", "lowerarm", "wrist")) else
+    0.6 if b.startswith(("spine", "neck", "head")) else 1.0
+    for b in BODY_BONES])
+
+
+@dataclass
+class SynthConfig:
+    ik_steps: int = 160
+    ik_lr: float = 0.02
+    close_steps: int = 140
+    close_lr: float = 0.015
+    max_thickness: float = 0.09  # m, widest span for a right hand
+    min_thickness: float = 0.006
+    precision_below: float = 0.03  # m, thinner parts get precision grasps
+    patience: int = 80
+    device: str = "cpu"
+
+
+@dataclass
+class GraspObject:
+    """An object prepared for grasp synthesis (canonical frame)."""
+    id: str
+    vertices: np.ndarray  # (V, 3)
+    faces: np.ndarray  # (F, 3)
+    points: np.ndarray  # (O, 3) the 2048 label points
+    normals: np.ndarray  # (O, 3)
+    thickness: np.ndarray  # (O,) inward ray length to the opposite surface, m (inf: none)
+    sdf: ObjectSDF
+    height_offset: float
+
+
+def prepare_object(obj, device="cpu") -> GraspObject:
+    """SceneObject-like (id, vertices, faces, points, normals, height_offset) -> GraspObject."""
+    import trimesh
+
+    mesh = trimesh.Trimesh(np.asarray(obj.vertices, np.float64), np.asarray(obj.faces), process=False)
+    pts = np.asarray(obj.points, np.float64)
+    nrm = np.asarray(obj.normals, np.float64)
+    origins = pts - 1e-4 * nrm
+    locs, ray_idx, _ = mesh.ray.intersects_location(origins, -nrm, multiple_hits=True)
+    thick = np.full(len(pts), np.inf)
+    if len(ray_idx):
+        d = np.einsum("ij,ij->i", locs - origins[ray_idx], -nrm[ray_idx])
+        ok = d > 2e-3
+        np.minimum.at(thick, ray_idx[ok], d[ok])
+    sdf = ObjectSDF.from_mesh(obj.vertices, obj.faces, device=device)
+    return GraspObject(obj.id, np.asarray(obj.vertices, np.float32), np.asarray(obj.faces), pts.astype(np.float32),
+                       nrm.astype(np.float32), thick.astype(np.float32), sdf, float(obj.height_offset))
+
+
+@functools.lru_cache(maxsize=2)
+def _hand_frame(device: str):
+    """Preshapes and the right hand's frame in wrist-bone coordinates (measured on Anny)."""
+    bm = BodyModel(device) if device != "cpu" else _bm_cpu()
+    parts = grasp_parts(device)
+    out = {}
+    for kind, pre in PRESHAPES.items():
+        p = BodyParams.zeros(1, device=device)
+        p.right_hand = pre.to(device)[None].clone()
+        with torch.no_grad():
+            o = bm(p, vertex_ids=parts.rhand)
+        W = o.bone_poses[0, bm.joint_index("wrist.R")]
+        Rw, tw = W[:3, :3], W[:3, 3]
+        loc = lambda x: Rw.T @ (x - tw)  # noqa: E731
+        v = o.vertices[0]
+        pos = {int(g): i for i, g in enumerate(parts.rhand.tolist())}
+        palm = v[pos[parts.palm_centre]]
+        n_h = Rw.T @ torch.as_tensor(parts.palm_normal, dtype=v.dtype, device=device)
+        knuckle = o.joints[0, bm.joint_index("finger3-1.R")]
+        f_h = loc(knuckle) - loc(o.joints[0, bm.joint_index("wrist.R")])
+        f_h = f_h - (f_h @ n_h) * n_h
+        f_h = f_h / f_h.norm()
+        out[kind] = dict(palm=loc(palm), n=n_h, f=f_h)
+    return out
+
+
+@functools.lru_cache(maxsize=1)
+def _bm_cpu():
+    from saga.body.model import default_body
+
+    return default_body("cpu")
+
+
+def _preshape(flex1, flex2, flex3, thumb) -> torch.Tensor:
+    h = torch.zeros(19, 3)
+    names = HAND_BONES["R"]
+    for f in (2, 3, 4, 5):
+        for k, v in zip((1, 2, 3), (flex1, flex2, flex3)):
+            h[names.index(f"finger{f}-{k}.R"), 0] = v
+    h[names.index("finger1-1.R")] = torch.tensor(thumb)
+    return h
+
+
+PRESHAPES = {
+    "open": _preshape(0.0, 0.05, 0.05, (0.0, 0.0, 0.0)),
+    "power": _preshape(0.25, 0.3, 0.2, (0.3, 0.0, -0.4)),
+    "precision": _preshape(0.35, 0.4, 0.3, (0.3, 0.0, -0.5)),
+}
+# which parts must touch, per grasp type: thumb, index, middle, ring, pinky, palm
+_PART_W = {"power": torch.tensor([1.0, 1.0, 1.0, 0.6, 0.4, 1.0]),
+           "precision": torch.tensor([1.0, 1.0, 1.0, 0.3, 0.0, 0.0])}
+
+
+def _rand_perp(n: np.ndarray, rng) -> np.ndarray:
+    t = np.cross(n, [0.0, 0.0, 1.0] if abs(n[2]) < 0.9 else [1.0, 0.0, 0.0])
+    t /= np.linalg.norm(t)
+    b = np.cross(n, t)
+    phi = rng.uniform(0, 2 * np.pi)
+    return np.cos(phi) * t + np.sin(phi) * b
+
+
+def _ray_extent(sdf: ObjectSDF, start: np.ndarray, direction: np.ndarray, max_d: float = 0.15) -> float:
+    """Distance from `start` along `direction` to where the object's SDF turns positive (exit)."""
+    ts = np.linspace(0.0, max_d, 76)
+    pts = torch.as_tensor(start[None] + ts[:, None] * direction[None], dtype=torch.float32)[None]
+    s = sdf.query(pts.to(sdf.grid.device))[0].cpu().numpy()
+    out = np.nonzero(s > 0.0)[0]
+    return float(ts[out[0]]) if len(out) else max_d
+
+
+@dataclass
+class Candidate:
+    kind: str
+    point: int  # index of p in the object's points
+    thickness: float
+    wrist_R: np.ndarray  # (3, 3) world
+    wrist_t: np.ndarray  # (3,)
+    palm_target: np.ndarray  # (3,)
+    approach: np.ndarray  # (3,) palm normal a (world)
+    root_xy: np.ndarray  # (2,)
+    yaw: float  # body facing angle (radians; 0 = Anny's -y)
+
+
+def sample_candidate(gobj: GraspObject, pose: np.ndarray, support_top: Optional[float], rng, cfg: SynthConfig,
+                     frames, tries: int = 200) -> Optional[Candidate]:
+    """One grasp candidate for the object at `pose` (4, 4), or None if none passes the checks."""
+    R, t = pose[:3, :3], pose[:3, 3]
+    w = gobj.thickness
+    ok = (w >= cfg.min_thickness) & (w <= cfg.max_thickness)
+    if support_top is not None:
+        wz = (gobj.points @ R.T + t)[:, 2]
+        ok &= wz > support_top + 0.02  # the fingers cannot get under the object
+    if not ok.any():
+        return None
+    prob = np.where(ok, np.exp(-np.minimum(w, 1.0) / 0.04), 0.0)
+    prob /= prob.sum()
+    for _ in range(tries):
+        i = int(rng.choice(len(w), p=prob))
+        n_c = gobj.normals[i].astype(np.float64)
+        p_c = gobj.points[i].astype(np.float64)
+        kind = "precision" if w[i] < cfg.precision_below else "power"
+        a_c = _rand_perp(n_c, rng)
+        a = R @ a_c
+        if a[2] > 0.25:  # approach from below
+            continue
+        g = R @ -n_c  # thumb -> fingers
+        if g[2] > 0.6:  # fingers pointing up: an underhand grasp the arm cannot reach on a support
+            continue
+        mid_c = p_c - 0.5 * w[i] * n_c
+        e = _ray_extent(gobj.sdf, mid_c, -a_c)
+        if e > 0.07:
+            continue
+        clearance = 0.004 if kind == "power" else 0.025
+        palm = R @ (mid_c - (e + clearance) * a_c) + t
+        fr = frames[kind]
+        H = torch.stack([fr["n"], fr["f"], torch.linalg.cross(fr["n"], fr["f"])], 1).cpu().numpy().astype(np.float64)
+        G = np.stack([a, g, np.cross(a, g)], 1)
+        Rw = G @ H.T
+        tw = palm - Rw @ fr["palm"].cpu().numpy()
+        if not (0.35 < tw[2] < 1.65):
+            continue
+        # stance: the body stands behind the forearm (along -fingers), facing the hand
+        back = -(Rw @ np.array([0.0, 1.0, 0.0])) if False else -g
+        hx = back[:2] * 0 + (-(g[:2] + 0.6 * a[:2]))
+        if np.linalg.norm(hx) < 0.2:
+            ang = rng.uniform(0, 2 * np.pi)
+            hx = np.array([np.cos(ang), np.sin(ang)])
+        hx /= np.linalg.norm(hx)
+        facing = -hx  # body faces toward the hand
+        facing = _rot2(rng.uniform(-0.35, 0.35)) @ facing
+        yaw = float(np.arctan2(facing[0], -facing[1]))  # Anny's rest facing is -y
+        # right shoulder ~0.18 m to the body's right of the root; reach ~0.45-0.6 m horizontally
+        right = np.array([-facing[1], facing[0]]) * -1.0  # body's right: facing rotated -90 deg
+        reach = rng.uniform(0.35, 0.55)
+        root_xy = tw[:2] - facing * reach - right * 0.17
+        c = Candidate(kind, i, float(w[i]), Rw, tw, palm, a, root_xy, yaw)
+        return c
+    return None
+
+
+def _rot2(a):
+    return np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+
+
+def _yaw_rot(yaw: float) -> np.ndarray:
+    """Rotation about +z taking Anny's rest facing -y to facing (sin yaw... ) as in sample_candidate."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    # facing = R @ (0, -1) = (s, -c) -> R = [[c, -s], [s, c]]
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def synthesize_batch(bm: BodyModel, gobj: GraspObject, poses: np.ndarray, support_boxes: Optional[np.ndarray],
+                     phenotypes: np.ndarray, rng: np.random.Generator, cfg: Optional[SynthConfig] = None):
+    """Synthesize one grasp per placement.
+
+    poses (B, 4, 4) object -> world; support_boxes (B, 2, 3) world AABBs or None;
+    phenotypes (B, 6). Returns (BodyParams (B,), candidates: list[Candidate | None], info dict).
+    Samples whose candidate is None are still optimized (from the rest pose) but should be
+    dropped by the caller (their `info['valid']` is False).
+    """
+    cfg = cfg or SynthConfig()
+    dev = torch.device(cfg.device)
+    B = len(poses)
+    frames = _hand_frame(str(dev))
+    parts = grasp_parts(dev)
+    cands = []
+    for b in range(B):
+        top = None if support_boxes is None else float(support_boxes[b, 1, 2])
+        cands.append(sample_candidate(gobj, poses[b], top, rng, cfg, frames))
+    valid = torch.tensor([c is not None for c in cands], device=dev)
+    geom = ObjectGeometry.from_object(gobj.points, gobj.normals, gobj.sdf, poses, support_boxes, device=dev)
+
+    phen = torch.as_tensor(phenotypes, dtype=torch.float32, device=dev)
+    init = BodyParams.zeros(B, device=dev).replace(phenotype=phen)
+    h0 = bm.standing_height(phen)
+    Rw_t = torch.eye(3, device=dev).repeat(B, 1, 1)
+    tw_t = torch.zeros(B, 3, device=dev)
+    hand0 = torch.zeros(B, 19, 3, device=dev)
+    part_w = torch.zeros(B, len(PARTS), device=dev)
+    for b, c in enumerate(cands):
+        if c is None:
+            continue
+        Ry = torch.as_tensor(_yaw_rot(c.yaw), dtype=torch.float32, device=dev)
+        init.global_orient[b] = matrix_to_rot6d(Ry)
+        init.transl[b] = torch.tensor([c.root_xy[0], c.root_xy[1], float(h0[b])], device=dev)
+        Rw_t[b] = torch.as_tensor(c.wrist_R, dtype=torch.float32, device=dev)
+        tw_t[b] = torch.as_tensor(c.wrist_t, dtype=torch.float32, device=dev)
+        hand0[b] = PRESHAPES[c.kind].to(dev)
+        # IK targets the wrist 2 cm back along -a; the closing stage moves it in
+        tw_t[b] -= 0.02 * torch.as_tensor(c.approach, dtype=torch.float32, device=dev)
+        part_w[b] = _PART_W[c.kind].to(dev)
+    init.right_hand = PRESHAPES["open"].to(dev).expand(B, 19, 3).clone()
+    # a rough arm start: raise the right upper arm forward so Adam starts near the target
+    wrist_j = bm.joint_index("wrist.R")
+    prior = _body_prior()
+    bone_w = _BONE_W.to(dev)
+    soles = parts.soles
+    sole_sub = soles[torch.arange(0, soles.numel(), 3)]
+    side = parts.sole_side[torch.arange(0, soles.numel(), 3)].to(dev)
+    body_sub = parts.body
+    hand_ids = parts.rhand
+    ev = Evaluator(bm, parts, {"hand": hand_ids, "soles": sole_sub, "body": body_sub})
+    ev.freeze_shape(phen)
+    faces = parts.rhand_faces.to(dev)
+    masks = torch.stack([(parts.part_of.to(dev) == k) & parts.palmar.to(dev) for k in range(len(PARTS))])
+    palmar = parts.palmar.to(dev).float()
+
+    def posture(p):
+        e = (bone_w[None, :, None] * p.body_pose.square()).flatten(1).sum(1) + 10.0 * body_limit_loss(p.body_pose)
+        if prior is not None:
+            e = e + 0.001 * prior.nll(p.body_pose)
+        Rg = rot6d_to_matrix(p.global_orient)
+        e = e + 5.0 * (1.0 - Rg[:, 2, 2])  # keep the pelvis roughly upright
+        return e
+
+    def common(p, out, terms=None):
+        sol = out["soles"]
+        allv = torch.cat([out["body"], out["hand"]], 1)
+        t = {"soles": 300.0 * sol[..., 2].abs().mean(1), "below": 1000.0 * L.below_ground_loss(allv)}
+        # both feet carry weight: each foot's lowest sole vertex on the ground
+        t["feet"] = sum(300.0 * sol[:, side == s, 2].min(1).values.abs() for s in (0, 1))
+        com = out["body"].mean(1)
+        t["com"] = 300.0 * L.com_support_loss(com[:, :2], sol[..., :2], radius=0.06)
+        t["body_obj"] = 300.0 * torch.relu(0.01 - geom.query(out["body"])).sum(1)
+        if geom.support_lo is not None:
+            t["support"] = 300.0 * L.support_collision_loss(allv, geom.support_lo, geom.support_hi, margin=0.005)
+        t["posture"] = posture(p)
+        if terms is not None:
+            terms.update(t)
+        import os
+        for k in os.environ.get("SYNTH_DROP", "").split(","):
+            t.pop(k, None)
+        return sum(t.values())
+
+    def wrist_err(poses_):
+        W = poses_[:, wrist_j]
+        return (W[:, :3, 3] - tw_t).norm(dim=-1), (W[:, :3, :3] - Rw_t).square().sum((1, 2))
+
+    def e_ik(p, terms=None):
+        out, P = ev(p)
+        dp, dr = wrist_err(P)
+        sd_hand = geom.query(out["hand"])
+        t = {"common": common(p, out, terms), "wrist_pos": 200.0 * dp, "wrist_rot": 2.0 * dr,
+             "hand_obj": 20.0 * L.hand_collision_loss(sd_hand, 0.003)}
+        if terms is not None:
+            terms.update(t)
+        import os
+        for k in os.environ.get("SYNTH_DROP", "").split(","):
+            t.pop(k, None)
+        return sum(t.values())
+
+    p = run_stage(init, ["transl", "global_orient", "body_pose"], cfg.ik_steps, cfg.ik_lr, e_ik, cfg.patience, 1e-4)
+    anchor_body = p.body_pose.detach().clone()
+    p.right_hand = hand0.clone()
+    for b, c in enumerate(cands):
+        if c is not None:
+            tw_t[b] += 0.02 * torch.as_tensor(c.approach, dtype=torch.float32, device=dev)
+    ik_terms: dict = {}
+    with torch.no_grad():
+        e_ik(p, ik_terms)
+    with torch.no_grad():
+        out, _ = ev(p)
+        near = L.near_subset(geom.points, out["hand"].mean(1), 384)
+    near_pts = L.gather_points(geom.points, near)
+    hsub = torch.arange(0, hand_ids.numel(), 2, device=dev)
+
+    def e_close(p):
+        out, P = ev(p)
+        hand = out["hand"]
+        sd = geom.query(hand)
+        nrm = L.vertex_normals(hand, faces).detach()
+        dp, dr = wrist_err(P)
+        e = common(p, out) + 20.0 * dp + 0.5 * dr
+        e = e + 2.0 * (p.body_pose - anchor_body).square().flatten(1).sum(1)
+        e = e + 3000.0 * L.part_contact_loss(sd, masks, part_w)
+        e = e + 300.0 * L.attraction_loss(sd, palmar[None], radius=0.02)
+        e = e + 300.0 * L.hand_collision_loss(sd, 0.0005) + 100.0 * L.object_point_collision_loss(
+            near_pts, hand[:, hsub], nrm[:, hsub], 0.0005)
+        e = e + 10.0 * hand_limit_loss(p.right_hand)
+        return e
+
+    p = run_stage(p, ["right_hand", "body_pose", "transl", "global_orient"], cfg.close_steps, cfg.close_lr, e_close,
+                  cfg.patience, 1e-4)
+    ev.unfreeze()
+    with torch.no_grad():
+        out, P = ev(p)
+        dp, dr = wrist_err(P)
+    return p, cands, {"valid": valid, "wrist_err": dp, "geom": geom, "ik_terms": ik_terms}
