@@ -15,7 +15,7 @@ from typing import Sequence
 import numpy as np
 
 from saga.geometry.contact import BODY_CONTACT_M
-from saga.geometry.mesh_query import is_watertight, mesh_signed_distance
+from saga.geometry.mesh_query import mesh_signed_distance
 
 __all__ = [
     "CONTACT_THRESHOLD_M", "SKATING_HEIGHT_M", "SKATING_SPEED_MPS", "SUCCESS_DEPTH_CM", "FEET_ON_GROUND_M",
@@ -138,7 +138,7 @@ def interpenetration_volume(body_vertices, body_faces, object_vertices, object_f
     if any(len(a) == 0 for a in axes):
         return 0.0
     pts = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
-    in_obj = mesh_signed_distance(ov, of, pts, sign="auto" if is_watertight(ov, of) else "winding") < 0
+    in_obj = mesh_signed_distance(ov, of, pts, sign="winding") < 0
     if not in_obj.any():
         return 0.0
     pts = pts[in_obj]

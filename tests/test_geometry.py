@@ -116,12 +116,12 @@ def test_nearest_matches_brute_force_and_chunking():
     g = torch.Generator().manual_seed(0)
     x = torch.rand(3, 257, 3, generator=g, requires_grad=True)
     y = torch.rand(3, 1000, 3, generator=g, requires_grad=True)
-    d2, idx = nearest(x, y, chunk=17)
+    d2, idx = nearest(x, y, chunk=17, method="brute")
     full = ((x[:, :, None] - y[:, None]) ** 2).sum(-1)
     assert torch.allclose(d2, full.min(-1).values, atol=1e-6)
     assert torch.equal(idx, full.argmin(-1))
-    d2b, _ = nearest(x, y)  # default chunk
-    assert torch.allclose(d2, d2b)
+    d2b, idxb = nearest(x, y)  # k-d tree on the CPU
+    assert torch.allclose(d2, d2b) and torch.equal(idx, idxb)
     assert torch.allclose(point_cloud_distance(x, y, squared=False) ** 2, d2, atol=1e-6)
     d2.sum().backward()
     assert torch.isfinite(x.grad).all() and y.grad.abs().sum() > 0
@@ -159,3 +159,14 @@ def test_contact_labels(sphere, sphere_grid):
     v = torch.tensor(sphere.vertices, dtype=torch.float32)[None]
     lab = object_contact_labels(pts, v, torch.tensor(sphere.faces))
     assert lab.tolist() == [[True, False, False]]
+
+
+def test_trimesh_fallback_matches_warp(monkeypatch):
+    box = trimesh.creation.box((0.1, 0.06, 0.04))
+    p = np.random.default_rng(0).uniform(-0.08, 0.08, (40, 3))
+    fast = mesh_signed_distance(box.vertices, box.faces, p)
+    monkeypatch.setenv("SAGA_NO_WARP", "1")
+    slow = mesh_signed_distance(box.vertices, box.faces, p)
+    assert np.allclose(fast, slow, atol=1e-5)
+    with pytest.raises(ValueError, match="sign method"):
+        mesh_signed_distance(box.vertices, box.faces, p, sign="bogus")

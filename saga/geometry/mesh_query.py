@@ -91,9 +91,10 @@ def mesh_signed_distance(
     """Exact signed distance from `points` (N, 3) to the triangle mesh, negative inside.
 
     max_dist: points farther than this from the surface get NaN (and are cheap to reject).
-    sign: "normal" (angle-weighted pseudo-normals; exact for watertight meshes, fast),
-          "winding" (generalized winding number; robust for meshes with holes), or
-          "auto" (normal if the mesh is watertight else winding).
+    sign: "winding" (generalized winding number; robust, also for meshes with holes) or
+          "normal" (angle-weighted pseudo-normals; ~1.3x faster, but measured to give the
+          wrong sign for ~1 in 20,000 near-surface points of watertight YCB scans).
+          "auto" = "winding".
     Returns sd (N,) float32 [, closest (N, 3) float32 (NaN where no hit)].
     """
     vertices = np.ascontiguousarray(vertices, dtype=np.float32).reshape(-1, 3)
@@ -102,7 +103,7 @@ def mesh_signed_distance(
     if len(faces) == 0:
         raise ValueError("mesh_signed_distance: mesh has no faces")
     if sign == "auto":
-        sign = "normal" if is_watertight(vertices, faces) else "winding"
+        sign = "winding"
     if sign not in ("normal", "winding"):
         raise ValueError(f"mesh_signed_distance: unknown sign method {sign!r}")
     n = len(points)

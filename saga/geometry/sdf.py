@@ -35,7 +35,7 @@ from .mesh_query import mesh_signed_distance
 
 __all__ = ["SDFGrid", "default_cache_dir"]
 
-_CACHE_VERSION = 1
+_CACHE_VERSION = 2
 
 
 def default_cache_dir() -> Path:
@@ -148,10 +148,7 @@ class SDFGrid:
                     return cls(torch.from_numpy(z["values"]), z["lo"], float(z["spacing"])).to(device)
             except Exception:  # corrupt cache entry: rebuild it
                 pass
-        from .mesh_query import is_watertight
-
-        sign = "normal" if is_watertight(v, f) else "winding"
-        values = _fill_grid(v, f, lo, spacing, tuple(int(d) for d in dims), band, sign)
+        values = _fill_grid(v, f, lo, spacing, tuple(int(d) for d in dims), band, "winding")
         if use_cache:
             cache.mkdir(parents=True, exist_ok=True)
             tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
