@@ -39,6 +39,7 @@ class MotionOptConfig:
     w_cont: float = 15.0
     w_palm: float = 1.0
     w_smooth: float = 2000.0  # marker/root acceleration (m^2 per frame^2)
+    w_param_smooth: float = 50.0  # body-pose and root-rotation acceleration (rad^2 per frame^2)
     w_hand_smooth: float = 100.0
     w_skate: float = 100.0
     w_ground: float = 100.0
@@ -47,10 +48,11 @@ class MotionOptConfig:
     colli_sigma: float = 0.001  # tolerated penetration (m)
     palm_radius: float = 0.01
     contact_frames: int = 5
+    vertex_stride: int = 3  # hand and toe vertices used by the per-frame terms: every k-th
 
     @classmethod
     def fast(cls) -> "MotionOptConfig":
-        return cls(steps1=25, steps2=40)
+        return cls(steps1=20, steps2=30)
 
 
 @dataclass
@@ -77,24 +79,6 @@ def _lerp_params(a: BodyParams, b: BodyParams, T: int) -> BodyParams:
     return BodyParams(**out)
 
 
-def _submesh_faces(faces: torch.Tensor, ids: torch.Tensor, num_vertices: int) -> torch.Tensor:
-    """Faces of the mesh whose three vertices are all in `ids`, re-indexed into `ids`."""
-    remap = torch.full((num_vertices,), -1, dtype=torch.long, device=faces.device)
-    remap[ids] = torch.arange(ids.numel(), device=faces.device)
-    f = remap[faces]
-    return f[(f >= 0).all(1)]
-
-
-def _normals(v: torch.Tensor, f: torch.Tensor) -> torch.Tensor:
-    """(B, V, 3) vertex normals from area-weighted face normals (faces (F, 3))."""
-    a, b, c = v[:, f[:, 0]], v[:, f[:, 1]], v[:, f[:, 2]]
-    fn = torch.cross(b - a, c - a, dim=-1)
-    n = torch.zeros_like(v)
-    for k in range(3):
-        n.index_add_(1, f[:, k], fn)
-    return torch.nn.functional.normalize(n, dim=-1)
-
-
 def _min_dist2(x: torch.Tensor, y: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """(B, N, 3), (B, M, 3) -> squared distance (B, N) and index (B, N) of the nearest y."""
     d = torch.cdist(x, y)
@@ -103,7 +87,13 @@ def _min_dist2(x: torch.Tensor, y: torch.Tensor) -> tuple[torch.Tensor, torch.Te
 
 
 class GraspMotionOpt:
-    """Batched GraspMotion-Opt over all frames of one sequence."""
+    """Batched GraspMotion-Opt over all frames of one sequence.
+
+    Free per frame (all but the first and last): root translation and 6D rotation and the
+    body pose. The hands follow the interpolation between the start hand and the grasp hand
+    (closing while approaching): optimizing 2 x 19 finger rotations per frame with Adam only
+    adds jitter that the hand-smoothness term then has to remove.
+    """
 
     def __init__(self, bm: BodyModel, config: Optional[MotionOptConfig] = None, pose_prior=None):
         self.bm = bm
@@ -115,102 +105,105 @@ class GraspMotionOpt:
         dev = bm.device
         T = inp.markers.shape[0]
         vs = {k: torch.as_tensor(v, dtype=torch.long, device=dev) for k, v in inp.vertex_sets.items()}
-        hand = torch.cat([vs["right_hand"], vs["left_hand"]])
-        palm = vs["right_palm"]
-        feet = torch.cat([vs["left_heel"], vs["left_toe"], vs["right_heel"], vs["right_toe"]])
-        foot_groups = [vs["left_heel"].numel(), vs["left_toe"].numel(), vs["right_heel"].numel(), vs["right_toe"].numel()]
-        eval_ids = torch.cat([hand, feet])
-        n_h, n_p, n_f = hand.numel(), 0, feet.numel()
+        k = max(1, cfg.vertex_stride)
+        rh_ids = vs["right_hand"][::k]
+        lh_ids = vs["left_hand"][::k]
+        feet_parts = [vs["left_heel"], vs["left_toe"][::k], vs["right_heel"], vs["right_toe"][::k]]
+        foot_groups = torch.tensor([f.numel() for f in feet_parts], device=dev)
+        eval_ids = torch.cat([rh_ids, lh_ids, *feet_parts])
+        n_rh, n_h = rh_ids.numel(), rh_ids.numel() + lh_ids.numel()
+        marker_ids = inp.marker_ids.to(dev)
+        # palm vertices inside the (subsampled) right-hand block, and that block's faces for normals
+        pos = {int(v): i for i, v in enumerate(rh_ids.tolist())}
+        palm_local = torch.tensor([pos[int(v)] for v in vs["right_palm"].tolist() if int(v) in pos],
+                                  device=dev, dtype=torch.long)
+        from saga.body.markers import palm_normal_rest
+
+        wrist = bm.joint_index("wrist.R")
+        palm_n = torch.as_tensor(palm_normal_rest("R"), dtype=torch.float32, device=dev)
+        with torch.no_grad():
+            rest_wrist_T = bm.rest_bones(bm.blend_coeffs(inp.end.phenotype.to(dev)[:1]))[0, wrist, :3, :3].T
         target = inp.markers.to(dev)
         contact = inp.foot_contact.to(dev)
         obj = inp.obj.to(dev)
         cont_pts = obj.points[inp.object_contact.to(dev) > 0.5]
         alpha_t = 1 - (torch.arange(T, device=dev, dtype=torch.float32) / (T - 1)) ** 2
+        shape = bm.shape(inp.end.phenotype.to(dev)[:1])
 
         init = _lerp_params(inp.start.to(dev), inp.end.to(dev), T)
-        free_names = ("transl", "global_orient", "body_pose", "left_hand", "right_hand")
-        free = {k: getattr(init, k)[1:-1].detach().clone().requires_grad_(True) for k in free_names}
-        fixed_first, fixed_last = inp.start.to(dev), inp.end.to(dev)
+        free_names = ("transl", "global_orient", "body_pose")
+        free = {n: getattr(init, n)[1:-1].detach().clone().requires_grad_(True) for n in free_names}
+        first, last = inp.start.to(dev), inp.end.to(dev)
 
         def assemble() -> BodyParams:
             d = {}
-            for k in BodyParams.__dataclass_fields__:
-                if k in free:
-                    d[k] = torch.cat([getattr(fixed_first, k), free[k], getattr(fixed_last, k)])
-                else:
-                    d[k] = getattr(init, k)
+            for n in BodyParams.__dataclass_fields__:
+                d[n] = torch.cat([getattr(first, n), free[n], getattr(last, n)]) if n in free else getattr(init, n)
             return BodyParams(**d)
 
-        stats = {"stage1": [], "stage2": []}
-        t0 = time.perf_counter()
+        def acc(x):
+            return x[2:] - 2 * x[1:-1] + x[:-2]
 
         def step_loss(stage: int):
             p = assemble()
-            out = bm(p, vertex_ids=eval_ids if stage == 2 else None, marker_ids=inp.marker_ids.to(dev))
+            out = bm(p, vertex_ids=eval_ids if stage == 2 else None, marker_ids=marker_ids, shape=shape)
             m = out.markers  # (T, N, 3)
-            L = {}
-            L["fit"] = cfg.w_fit * (m - target).abs().sum(-1).mean()
-            L["pose"] = cfg.w_pose * p.body_pose.square().sum((-1, -2)).mean()
+            L = {"fit": cfg.w_fit * (m - target).abs().sum(-1).mean(),
+                 "pose": cfg.w_pose * p.body_pose.square().sum((-1, -2)).mean(),
+                 "param_smooth": cfg.w_param_smooth * (acc(p.body_pose).square().sum((-1, -2)).mean()
+                                                       + acc(p.global_orient).square().sum(-1).mean())}
             if self.prior is not None:
                 L["prior"] = cfg.w_prior * self.prior.nll(p.body_pose).mean()
             if stage == 2:
                 v = out.vertices
-                vh, vf = v[:, :n_h], v[:, n_h:n_h + n_f]
-                vsup = v  # hands and feet are what comes near the support
-                sd = obj.sdf(vh)
-                L["colli"] = cfg.w_colli * torch.relu(-sd - cfg.colli_sigma).sum(-1).mean()
-                L["support"] = cfg.w_support * torch.relu(-obj.support_sdf(vsup)).sum(-1).mean()
-                k = cfg.contact_frames
+                vh, vf = v[:, :n_h], v[:, n_h:]
+                L["colli"] = cfg.w_colli * torch.relu(-obj.sdf(vh) - cfg.colli_sigma).mean(-1).sum() / T
+                L["support"] = cfg.w_support * torch.relu(-obj.support_sdf(v)).mean(-1).sum() / T
+                kf = cfg.contact_frames
                 if cont_pts.shape[0] > 0:
-                    d2, _ = _min_dist2(cont_pts[None].expand(k, -1, -1), vh[-k:, : vs["right_hand"].numel()])
+                    d2, _ = _min_dist2(cont_pts[None].expand(kf, -1, -1), vh[-kf:, :n_rh])
                     L["cont"] = cfg.w_cont * d2.mean()
-                # palm facing: palm normal vs direction to the closest object point, near the object only
-                vrh = v[:, : rh_ids.numel()]  # the right hand leads the hand block
-                npalm = _normals(vrh, palm_faces_local)[:, palm_local]
-                vp = vrh[:, palm_local]
+                # E_g: the palm faces the closest object point, within palm_radius. The palm normal
+                # is the rest palm normal carried by the wrist bone (one normal per frame).
+                Rw = out.bone_poses[:, wrist, :3, :3] @ rest_wrist_T  # (T, 3, 3) rest -> posed
+                npalm = (Rw @ palm_n)[:, None, :]  # (T, 1, 3)
+                vp = vh[:, palm_local]
                 d2, idx = _min_dist2(vp, obj.points[None].expand(T, -1, -1))
                 near = (d2.sqrt() < cfg.palm_radius).float()
                 to_obj = torch.nn.functional.normalize(obj.points[idx] - vp, dim=-1)
                 cos = (npalm * to_obj).sum(-1)
                 L["palm"] = cfg.w_palm * (alpha_t[:, None] * near * (cos - 1).square()).sum(-1).mean()
-                # smoothness: marker and root acceleration, hand vertex velocity
-                acc = m[2:] - 2 * m[1:-1] + m[:-2]
-                racc = p.transl[2:] - 2 * p.transl[1:-1] + p.transl[:-2]
-                L["smooth"] = cfg.w_smooth * (acc.square().sum(-1).mean() + racc.square().sum(-1).mean())
+                L["smooth"] = cfg.w_smooth * (acc(m).square().sum(-1).mean() + acc(p.transl).square().sum(-1).mean())
                 L["hand_smooth"] = cfg.w_hand_smooth * (vh[1:] - vh[:-1]).square().sum(-1).mean()
-                # foot skating where the predicted contacts say the foot is planted
-                vel = (vf[1:] - vf[:-1])[..., :2].norm(dim=-1)  # (T-1, n_f) horizontal speed per frame
-                c = torch.repeat_interleave(contact[:-1], torch.tensor(foot_groups, device=dev), dim=1)
-                L["skate"] = cfg.w_skate * ((c > 0.5).float() * torch.relu(vel - cfg.skate_sigma)).sum(-1).mean()
-                zc = torch.repeat_interleave(contact, torch.tensor(foot_groups, device=dev), dim=1)
+                vel = (vf[1:] - vf[:-1])[..., :2].norm(dim=-1)  # (T-1, n_f) horizontal foot speed per frame
+                planted = torch.repeat_interleave(contact, foot_groups, dim=1) > 0.5
+                L["skate"] = cfg.w_skate * (planted[:-1].float() * torch.relu(vel - cfg.skate_sigma)).sum(-1).mean()
                 L["ground"] = cfg.w_ground * (torch.relu(-vf[..., 2]).sum(-1).mean()
-                                              + ((zc > 0.5).float() * vf[..., 2].abs()).sum(-1).mean() / 10)
+                                              + (planted.float() * vf[..., 2].abs()).sum(-1).mean() / 10)
             return sum(L.values()), L
 
-        # local indices for the palm normals (palm vertices inside the right-hand block)
-        rh_ids = vs["right_hand"]
-        pos = {int(v): i for i, v in enumerate(rh_ids.tolist())}
-        palm_local = torch.tensor([pos[int(v)] for v in palm.tolist() if int(v) in pos], device=dev, dtype=torch.long)
-        palm_faces_local = _submesh_faces(bm.faces, rh_ids, bm.num_vertices)
-
+        stats: dict[str, list] = {"stage1": [], "stage2": []}
+        t0 = time.perf_counter()
         for stage, steps, lr in ((1, cfg.steps1, cfg.lr1), (2, cfg.steps2, cfg.lr2)):
+            if steps <= 0:
+                continue
             opt = torch.optim.Adam(list(free.values()), lr=lr)
             for it in range(steps):
                 if stage == 1 and it in (int(0.6 * steps), int(0.8 * steps)):
-                    for g in opt.param_groups:
+                    for g in opt.param_groups:  # the appendix: 0.01 after step 60, 0.003 after 80 (of 100)
                         g["lr"] = 0.01 if it == int(0.6 * steps) else 0.003
                 if stage == 2 and it == steps // 2:
-                    for g in opt.param_groups:
+                    for g in opt.param_groups:  # 0.01 -> 0.005 after 150 (of 300)
                         g["lr"] = 0.005
                 opt.zero_grad(set_to_none=True)
                 loss, L = step_loss(stage)
                 if not torch.isfinite(loss):
                     raise FloatingPointError(f"GraspMotion-Opt diverged at stage {stage} step {it}: "
-                                             + ", ".join(f"{k}={float(v):.3g}" for k, v in L.items()))
+                                             + ", ".join(f"{n}={float(v):.3g}" for n, v in L.items()))
                 loss.backward()
                 opt.step()
                 if it == steps - 1 or it % 50 == 0:
-                    stats[f"stage{stage}"].append({k: float(v) for k, v in L.items()})
+                    stats[f"stage{stage}"].append({n: float(v.detach()) for n, v in L.items()})
         with torch.no_grad():
             result = assemble().detach()
         info = {"time_s": time.perf_counter() - t0, "losses": stats, "steps": cfg.steps1 + cfg.steps2}

@@ -222,14 +222,23 @@ class BodyModel(torch.nn.Module):
         D[..., 3, 3] = 1.0
         return D
 
-    def pose(self, p: BodyParams, coeffs: Optional[torch.Tensor] = None):
+    def shape(self, phenotype: torch.Tensor) -> dict:
+        """Precompute what depends on the body shape only (phenotype (1, 6) or (B, 6)); pass it as
+        `forward(..., shape=...)` when the phenotype is not optimized (saves the rest-bone fit per step)."""
+        coeffs = self.blend_coeffs(phenotype)
+        return {"coeffs": coeffs, "rest_bones": self.rest_bones(coeffs), "rest_vertices": {}}
+
+    def pose(self, p: BodyParams, coeffs: Optional[torch.Tensor] = None, shape: Optional[dict] = None):
         """-> (skinning transforms (B, J, 4, 4), posed bone poses (B, J, 4, 4), coeffs)."""
         from anny.utils import kinematics
 
         m = self.anny
-        if coeffs is None:
-            coeffs = self.blend_coeffs(p.phenotype)
-        rest = self.rest_bones(coeffs)
+        if shape is not None:
+            coeffs, rest = shape["coeffs"], shape["rest_bones"]
+        else:
+            if coeffs is None:
+                coeffs = self.blend_coeffs(p.phenotype)
+            rest = self.rest_bones(coeffs)
         D = self.delta_transforms(p)
         rest = rest.expand(D.shape[0], -1, -1, -1)
         T, W = kinematics.forward_kinematic((m.kinematic_chain_levels, m.kinematic_chain_indices), rest, D,
@@ -244,13 +253,15 @@ class BodyModel(torch.nn.Module):
 
     # --- forward ---------------------------------------------------------------
     def forward(self, params: BodyParams, vertex_ids: Optional[torch.Tensor] = None,
-                marker_ids: Optional[torch.Tensor] = None, full: bool = False) -> BodyOutput:
+                marker_ids: Optional[torch.Tensor] = None, full: bool = False, shape: Optional[dict] = None
+                ) -> BodyOutput:
         """Evaluate the body.
 
         vertex_ids: (Vs,) long, rows to evaluate (None: all vertices when `full`, else none).
         marker_ids: (N,) long marker vertex ids, evaluated in the same pass.
+        shape: `self.shape(phenotype)` when the phenotype is fixed (params.phenotype is then ignored).
         """
-        T, W, coeffs = self.pose(params)
+        T, W, coeffs = self.pose(params, shape=shape)
         parts = []
         if vertex_ids is not None:
             parts.append(vertex_ids.to(self.device))
@@ -262,7 +273,16 @@ class BodyModel(torch.nn.Module):
         if parts:
             ids = torch.cat(parts)
             use_all = full and vertex_ids is None and marker_ids is None
-            rv = self.rest_vertices(coeffs, None if use_all else ids)
+            key = None
+            if shape is not None:  # callers pass the same id tensors every step: cache their rest rows
+                key = tuple((t.data_ptr(), t.numel()) if t is not None else None for t in (vertex_ids, marker_ids))
+                key = key + (use_all,)
+            if key is not None and key in shape["rest_vertices"]:
+                rv = shape["rest_vertices"][key][-1]
+            else:
+                rv = self.rest_vertices(coeffs, None if use_all else ids)
+                if key is not None:  # keep the id tensors alive so their addresses stay theirs
+                    shape["rest_vertices"][key] = (vertex_ids, marker_ids, rv)
             if rv.shape[0] != T.shape[0]:
                 rv = rv.expand(T.shape[0], -1, -1)
             v = self.skin(T, rv, None if use_all else ids)
