@@ -5,11 +5,11 @@ on a regular grid of nodes over the object's bounding box padded by `padding`, a
 interpolated with `torch.nn.functional.grid_sample` (trilinear, align_corners=True),
 so gradients w.r.t. the query points are available.
 
-Accuracy (measured, docs/benchmarks/geometry.md): with the default 2 mm node spacing
-the trilinear error within 2 cm of the surface is well under 1 mm for the YCB objects;
-it grows where the surface has features smaller than a voxel (sharp edges, sheets
-thinner than ~2 voxels). Grids are capped at `max_cells` nodes per axis, so very large
-objects get coarser spacing (a warning-free, documented trade-off: check `.spacing`).
+Accuracy (measured on YCB scans, docs/benchmarks/geometry.md): with the default 2 mm node
+spacing the maximum trilinear error within 2 cm of the surface is <= 1 mm for compact objects
+(p99 ~0.4-0.7 mm) and ~1.2 mm at a thin rim (features thinner than two voxels are smeared);
+3 mm / 4 mm grids reach 1.2-1.8 / 1.7-2.2 mm. Grids are capped at `max_cells` nodes per axis,
+so very large objects get a coarser spacing (check `.spacing`).
 
 Points outside the grid box get   sdf(clamp(p)) + |p - clamp(p)|,  an upper bound of the
 true distance (triangle inequality) that is exact along the box normals and is
