@@ -50,6 +50,8 @@ class PipelineInputs:
     support_box: Optional[np.ndarray] = None  # (2, 3) world AABB of the support, or None
     start_xy: tuple[float, float] = (0.0, 0.0)
     start_facing: tuple[float, float] = (0.0, -1.0)
+    phenotypes: Optional[np.ndarray] = None  # (n, 6) body shapes for the bootstrap synthesizer
+    grasp_object: Any = None  # saga.grasp.synthesize.GraspObject, for the bootstrap synthesizer
 
     def world(self, device="cpu") -> ObjectGeometry:
         """The object as GraspMotion-Opt sees it: world points/normals, SDF through the pose, support box."""
@@ -128,19 +130,31 @@ class Pipeline:
             markers = torch.as_tensor(s["markers"], dtype=torch.float32) + torch.as_tensor(c, dtype=torch.float32)
             mc = torch.as_tensor(s["marker_contact"], dtype=torch.float32)
             oc = torch.as_tensor(s["object_contact"], dtype=torch.float32)
-            cfg = GraspOptConfig.fast() if self.cfg.quality == "fast" else GraspOptConfig()
+            cfg = GraspOptConfig(steps=(60, 80, 100)) if self.cfg.quality == "fast" else GraspOptConfig()
             t1 = time.perf_counter()
             params, info = grasp_pose_opt(self.bm, inp.grasp_geometry(n, self.bm.device), markers, mc, oc, None, cfg)
             t["grasp_opt"] = time.perf_counter() - t1
             return params, mc.numpy(), oc.numpy(), {"timings": t, "info": info}
         if self.cfg.grasp_source == "bootstrap":
-            from saga.grasp.synthesize import SynthConfig, synthesize_grasps
+            from saga.grasp.labels import grasp_labels
+            from saga.grasp.synthesize import SynthConfig, synthesize_batch
 
-            cfg = SynthConfig.fast() if self.cfg.quality == "fast" else SynthConfig()
-            res = synthesize_grasps(self.bm, inp.grasp_geometry(n, self.bm.device), n=n, seed=seed, config=cfg)
+            if inp.grasp_object is None or inp.phenotypes is None:
+                raise ValueError("grasp_source='bootstrap' needs PipelineInputs.grasp_object and .phenotypes")
+            cfg = SynthConfig(ik_steps=50, close_steps=40) if self.cfg.quality == "fast" else SynthConfig()
+            cfg.device = str(self.bm.device)
+            poses = np.repeat(np.asarray(inp.pose, np.float32)[None], n, 0)
+            boxes = None if inp.support_box is None else np.repeat(np.asarray(inp.support_box)[None], n, 0)
+            rng = np.random.default_rng(seed)
+            params, cands, info = synthesize_batch(self.bm, inp.grasp_object, poses, boxes,
+                                                   np.asarray(inp.phenotypes[:n], np.float32), rng, cfg)
+            lab = grasp_labels(self.bm, params, info["geom"])
             t["grasp"] = 0.0
             t["grasp_opt"] = time.perf_counter() - t0
-            return res["params"], res["marker_contact"], res["object_contact"], {"timings": t, "info": res.get("info", {})}
+            gi = {"accepted": lab["accepted"].tolist(), "reason": [str(r) for r in lab["reason"]],
+                  "kind": [None if c is None else c.kind for c in cands]}
+            return (params.detach(), lab["marker_contact"].astype(np.float32), lab["object_contact"].astype(np.float32),
+                    {"timings": t, "info": gi})
         raise ValueError(f"unknown grasp_source {self.cfg.grasp_source!r} (vae, bootstrap)")
 
     # ------------------------------------------------------------------ stage 2

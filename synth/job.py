@@ -40,6 +40,13 @@ def _models(grasp_source: str, motion_source: str, device: str):
     return resolve_sources(grasp_source, motion_source, device)
 
 
+@functools.lru_cache(maxsize=16)
+def _grasp_object(obj_index: int, root: str, device: str):
+    from saga.grasp.synthesize import prepare_object
+
+    return prepare_object(_objects(root)[obj_index], device=device)
+
+
 @functools.lru_cache(maxsize=64)
 def _sdf(mesh_hash: str, obj_index: int, root: str):
     from saga.grasp.sdf import ObjectSDF
@@ -75,14 +82,19 @@ def compute_group(cfg: GenerateConfig, group: int, indices: list[int]) -> list:
     pcfg = PipelineConfig(frames=cfg.frames, fps=cfg.fps, grasp_source=sources["grasp"],
                           motion_source=sources["motion"], start_pose=pose_name, quality=cfg.quality)
     pipe = Pipeline(bm, grasp_model, motion_model, prior, pcfg)
-    sdf = _sdf(obj.mesh_hash, oi, cfg.objects)
+    sdf = None if sources["grasp"] == "bootstrap" else _sdf(obj.mesh_hash, oi, cfg.objects)
     box = None
     if placement.support is not None:
         box = placement.support.world_mesh().bounds.astype(np.float32)
-    inp = PipelineInputs(object_id=obj.id, points=obj.points, normals=obj.normals, sdf=sdf,
-                         pose=placement.transform.astype(np.float32), height=float(placement.height), support_box=box)
-    t_load = time.perf_counter() - t_load
     k = max(1, cfg.samples_per_placement)
+    phen = np.stack([sample_phenotype(rng) for _ in range(k)])
+    gobj = _grasp_object(oi, cfg.objects, cfg.device) if sources["grasp"] == "bootstrap" else None
+    if gobj is not None:
+        sdf = gobj.sdf  # one grid per object
+    inp = PipelineInputs(object_id=obj.id, points=obj.points, normals=obj.normals, sdf=sdf,
+                         pose=placement.transform.astype(np.float32), height=float(placement.height), support_box=box,
+                         phenotypes=phen, grasp_object=gobj)
+    t_load = time.perf_counter() - t_load
     # the whole group is one batch; its seed is the first sample's, so --only reproduces it exactly
     group_indices = list(range(group * k, group * k + k))
     seed = sample_seed(cfg.seed, group, 0)
