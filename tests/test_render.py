@@ -218,3 +218,30 @@ def test_egocentric_camera_hides_the_head():
         np.testing.assert_array_equal(r.labels("third")["segmentation"], third_before["segmentation"])
         assert r.labels("third")["segmentation"][pixel_of(s, "third", (BODY_XY[0], BODY_XY[1] - 0.18, 1.3))[:2]] \
             == SEGMENT_IDS["body"]
+
+
+def test_scalar_fallback_matches_llvm_labels(monkeypatch):
+    """If the llvm variant's probe fails, the renderer warns and falls back to scalar_rgb, whose
+    (per-ray) label passes agree with the vectorised llvm ones."""
+    import mitsuba as mi
+
+    import render.mitsuba_renderer as mr
+
+    s = toy_scene(1, 32, 24)
+    ref = Renderer(s, resolution=(32, 24), spp=1, variant="llvm_ad_rgb").labels("third")
+    monkeypatch.setattr(mr, "_VARIANT", None)
+    monkeypatch.delenv("SYNTH_MITSUBA_VARIANT", raising=False)
+    monkeypatch.setattr(mr, "_probe", lambda variant: (False, "simulated failure"))
+    try:
+        with pytest.warns(RuntimeWarning, match="falling back"):
+            r = Renderer(s, resolution=(32, 24), spp=1)
+        assert r.variant == "scalar_rgb"
+        lab = r.labels("third")
+        img = r.rgb("third")
+    finally:
+        mi.set_variant("llvm_ad_rgb")
+    assert img.shape == (24, 32, 3) and np.isfinite(img).all()
+    same = lab["segmentation"] == ref["segmentation"]
+    assert same.mean() > 0.99  # ties on silhouettes may differ
+    np.testing.assert_allclose(lab["depth"][same], ref["depth"][same], rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(lab["contact_body"][same], ref["contact_body"][same], atol=1e-4)
