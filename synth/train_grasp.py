@@ -40,20 +40,41 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 # --- data ---------------------------------------------------------------------------------
 def _records_from_npz(path: Path):
-    """Per-grasp dicts from one npz: stacked arrays (leading grasp axis) or a single grasp."""
+    """Per-grasp dicts from one shard.
+
+    Two layouts: the bootstrap dataset's (saga.grasp.dataset: one object per shard, per-grasp
+    canonical `points` (A, O, 3) with the placement yaw kept, `height` (A,), `placement` (A, 4, 4),
+    shared `object_normals` (O, 3) in the object's own frame, which we rotate like the points),
+    or plain stacked arrays named as the records (markers, object_points, object_normals, ...).
+    """
     try:
         z = np.load(path, allow_pickle=False)
+        arrays = {k: z[k] for k in z.files}
     except Exception as exc:
         raise ValueError(f"grasp shard {path} is unreadable: {exc}") from exc
-    missing = [k for k in RECORD_KEYS if k not in z.files]
+    if "points" in arrays and "height" in arrays:  # the bootstrap dataset layout
+        need = ("points", "markers", "height", "marker_contact", "object_contact", "object_normals", "placement")
+        missing = [k for k in need if k not in arrays]
+        if missing:
+            raise ValueError(f"grasp shard {path} lacks {missing}")
+        oid = str(arrays.get("object_id", path.stem))
+        split = str(arrays.get("split", ""))
+        R = arrays["placement"][:, :3, :3].astype(np.float32)  # (A, 3, 3)
+        normals = np.einsum("aij,oj->aoi", R, arrays["object_normals"].astype(np.float32))
+        for i in range(len(arrays["markers"])):
+            yield {"markers": arrays["markers"][i], "marker_contact": arrays["marker_contact"][i],
+                   "object_points": arrays["points"][i], "object_normals": normals[i],
+                   "object_contact": arrays["object_contact"][i], "object_height": arrays["height"][i],
+                   "object_id": oid, "split": split}
+        return
+    missing = [k for k in RECORD_KEYS if k not in arrays]
     if missing:
-        raise ValueError(f"grasp shard {path} lacks {missing} (has {sorted(z.files)})")
-    m = z["markers"]
+        raise ValueError(f"grasp shard {path} lacks {missing} (has {sorted(arrays)})")
+    m = arrays["markers"]
     if m.ndim == 2:
-        yield {k: z[k] for k in z.files}
+        yield arrays
         return
     G = m.shape[0]
-    arrays = {k: z[k] for k in z.files}
     for i in range(G):
         r = {}
         for k, v in arrays.items():
@@ -63,22 +84,10 @@ def _records_from_npz(path: Path):
 
 
 def load_records(data_dir: Path):
-    """All grasps under data_dir: via saga.grasp.dataset.GraspShards when present, else reading the npz shards."""
+    """All grasps in the shards (*.npz) under data_dir."""
     data_dir = Path(data_dir)
     if not data_dir.is_dir():
         raise FileNotFoundError(f"grasp data folder not found: {data_dir}")
-    try:
-        from saga.grasp.dataset import GraspShards  # type: ignore  # written by the grasp-dataset engineer
-    except ImportError:
-        GraspShards = None
-    if GraspShards is not None:
-        try:
-            shards = GraspShards(data_dir)
-            return [dict(shards[i]) for i in range(len(shards))] if hasattr(shards, "__getitem__") \
-                else [dict(r) for r in shards]
-        except Exception as exc:  # fall back to the plain npz layout below, but say so
-            print(f"train grasp: GraspShards({data_dir}) failed ({exc}); reading the npz files directly",
-                  file=sys.stderr)
     files = sorted(data_dir.rglob("*.npz"))
     if not files:
         raise FileNotFoundError(f"no grasp shards (*.npz) under {data_dir}")

@@ -218,3 +218,23 @@ def test_marker_apd_and_sample_eval():
     data = GraspTensors.from_records(synthetic_records(4, 2))
     ev = evaluate_samples(WholeGraspVAE(VAEConfig()), data, n=3)
     assert ev["objects"] == 2 and ev["apd_cm"] >= 0 and np.isfinite(ev["nearest_data_cm"])
+
+
+def test_reads_bootstrap_shard_layout_and_rotates_normals(tmp_path):
+    from synth.train_grasp import load_records
+
+    r = synthetic_records(1, 1)[0]
+    A, yaw = 3, np.pi / 2
+    R = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]], np.float32)
+    placement = np.tile(np.eye(4, dtype=np.float32), (A, 1, 1))
+    placement[:, :3, :3] = R
+    np.savez(tmp_path / "s.npz", object_id=np.array("box"), split=np.array("val"),
+             object_points=r["object_points"], object_normals=r["object_normals"],
+             points=np.stack([r["object_points"] @ R.T] * A), markers=np.stack([r["markers"]] * A),
+             height=np.full(A, 0.7, np.float32), marker_contact=np.stack([r["marker_contact"] > 0] * A),
+             object_contact=np.stack([r["object_contact"] > 0] * A), placement=placement)
+    recs = load_records(tmp_path)
+    assert len(recs) == A and recs[0]["split"] == "val" and recs[0]["object_id"] == "box"
+    np.testing.assert_allclose(recs[0]["object_normals"], r["object_normals"] @ R.T, atol=1e-6)
+    data = GraspTensors.from_records(recs)
+    assert data.points.shape == (1, P, 3)  # identical clouds stored once
