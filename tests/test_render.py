@@ -245,3 +245,38 @@ def test_scalar_fallback_matches_llvm_labels(monkeypatch):
     assert same.mean() > 0.99  # ties on silhouettes may differ
     np.testing.assert_allclose(lab["depth"][same], ref["depth"][same], rtol=1e-4, atol=1e-5)
     np.testing.assert_allclose(lab["contact_body"][same], ref["contact_body"][same], atol=1e-4)
+
+
+def test_textured_object_uses_its_uvs(tmp_path):
+    """A quad textured red on the left (u < 0.5) and blue on the right renders those colours there."""
+    from PIL import Image
+
+    from scenes.scene import AnimatedScene, Camera, Light, Material
+
+    tex = np.zeros((8, 8, 3), np.uint8)
+    tex[:, :4] = (255, 0, 0)
+    tex[:, 4:] = (0, 0, 255)
+    Image.fromarray(tex).save(tmp_path / "tex.png")
+    V = np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], np.float32)
+    quad = MeshTrack("quad", np.array([[0, 1, 2], [0, 2, 3]], np.int32), V, segment="object",
+                     uvs=np.array([[0, 0], [1, 0], [1, 1], [0, 1]], np.float32),
+                     material=Material(texture=str(tmp_path / "tex.png")))
+    K = intrinsics_from_fov(W, H, 60.0)
+    cam = Camera("top", W, H, K, look_at((0, 0, 2.0), (0, 0, 0), up=(0, 1, 0))[None])
+    s = AnimatedScene(fps=30, num_frames=1, meshes=[quad], cameras=[cam], lights=[Light("env", intensity=1.0)])
+    img = Renderer(s, resolution=(W, H), spp=4, add_ground=False).rgb("top")
+    r, c_left, _ = pixel_of(s, "top", (-0.5, 0.0, 0.0))
+    _, c_right, _ = pixel_of(s, "top", (0.5, 0.0, 0.0))
+    assert img[r, c_left, 0] > 0.5 and img[r, c_left, 2] < 0.1
+    assert img[r, c_right, 2] > 0.5 and img[r, c_right, 0] < 0.1
+    # v follows the OBJ convention: v = 1 is the top row of the image
+    tex2 = np.zeros((8, 8, 3), np.uint8)
+    tex2[:4] = (255, 0, 0)
+    tex2[4:] = (0, 0, 255)
+    Image.fromarray(tex2).save(tmp_path / "tex2.png")
+    quad.material = Material(texture=str(tmp_path / "tex2.png"))
+    img = Renderer(s, resolution=(W, H), spp=4, add_ground=False).rgb("top")
+    r_top, c, _ = pixel_of(s, "top", (0.0, 0.5, 0.0))  # v = 0.75
+    r_bot, _, _ = pixel_of(s, "top", (0.0, -0.5, 0.0))  # v = 0.25
+    assert img[r_top, c, 0] > 0.5 and img[r_top, c, 2] < 0.1
+    assert img[r_bot, c, 2] > 0.5 and img[r_bot, c, 0] < 0.1
