@@ -319,9 +319,6 @@ def synthesize_batch(bm: BodyModel, gobj: GraspObject, poses: np.ndarray, suppor
         t["posture"] = posture(p)
         if terms is not None:
             terms.update(t)
-        import os
-        for k in os.environ.get("SYNTH_DROP", "").split(","):
-            t.pop(k, None)
         return sum(t.values())
 
     def wrist_err(poses_):
@@ -336,9 +333,6 @@ def synthesize_batch(bm: BodyModel, gobj: GraspObject, poses: np.ndarray, suppor
              "hand_obj": 20.0 * L.hand_collision_loss(sd_hand, 0.003)}
         if terms is not None:
             terms.update(t)
-        import os
-        for k in os.environ.get("SYNTH_DROP", "").split(","):
-            t.pop(k, None)
         return sum(t.values())
 
     p = run_stage(init, ["transl", "global_orient", "body_pose"], cfg.ik_steps, cfg.ik_lr, e_ik, cfg.patience, 1e-4)

@@ -1,0 +1,125 @@
+"""GraspPose-Opt: each loss on an analytic case (value + gradient direction), and the
+three-stage fit returning to a perturbed known body (reduced step counts)."""
+import numpy as np
+import pytest
+import torch
+
+from saga.grasp import losses as L
+from saga.grasp.sdf import ObjectSDF, box_penetration
+
+torch.set_num_threads(1)
+
+
+def _grad(f, x):
+    x = x.clone().requires_grad_(True)
+    f(x).sum().backward()
+    return x.grad
+
+
+def test_marker_fit_l1_gradient_points_to_target():
+    target = torch.zeros(1, 2, 3)
+    x = torch.tensor([[[0.1, -0.2, 0.0], [0.0, 0.0, 0.3]]])
+    assert float(L.marker_fit_loss(x, target)) == pytest.approx(0.6)
+    g = _grad(lambda m: L.marker_fit_loss(m, target), x)
+    assert torch.all(torch.sign(-g[x != 0]) == torch.sign(target - x)[x != 0])
+
+
+def test_object_contact_pulls_marked_points_together():
+    obj = torch.tensor([[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]])
+    body = torch.tensor([[[0.0, 0.0, 0.05]]])
+    markers = torch.tensor([[[0.02, 0.0, 0.0]]])
+    c_o = torch.tensor([[1.0, 0.0]])
+    c_m = torch.tensor([[1.0]])
+    e = L.object_contact_loss(obj, c_o, body, markers, c_m, 15.0, 15.0)
+    assert float(e) == pytest.approx(15 * 0.05 ** 2 + 15 * 0.02 ** 2, rel=1e-5)
+    g = _grad(lambda b: L.object_contact_loss(obj, c_o, b, markers, c_m), body)
+    assert g[0, 0, 2] > 0  # descent moves the body vertex down onto the object point
+    gm = _grad(lambda m: L.object_contact_loss(obj, c_o, body, m, c_m), markers)
+    assert gm[0, 0, 0] > 0
+
+
+def _sphere_sdf():
+    import trimesh
+
+    s = trimesh.creation.icosphere(subdivisions=4, radius=0.05)
+    return ObjectSDF.from_mesh(s.vertices, s.faces, spacing=0.004, n_surface=20000)
+
+
+def test_sdf_grid_matches_sphere_and_hand_collision_pushes_out():
+    sdf = _sphere_sdf()
+    p = torch.tensor([[[0.0, 0.0, 0.02], [0.0, 0.0, 0.08], [0.3, 0.0, 0.0]]])
+    v = sdf.query(p)[0]
+    assert float(v[0]) == pytest.approx(-0.03, abs=0.004)
+    assert float(v[1]) == pytest.approx(0.03, abs=0.004)
+    assert float(v[2]) > 0.2  # outside the grid: still positive and growing
+    x = torch.tensor([[[0.0, 0.0, 0.03]]])
+    e = L.hand_collision_loss(sdf.query(x), 0.001)
+    assert float(e) == pytest.approx(0.019, abs=0.004)
+    g = _grad(lambda q: L.hand_collision_loss(sdf.query(q), 0.001), x)
+    assert g[0, 0, 2] < 0  # descent moves the vertex outward (+z)
+
+
+def test_object_point_collision_pushes_hand_off_point():
+    hand = torch.tensor([[[0.0, 0.0, 0.0], [0.1, 0.0, 0.0]]])
+    normals = torch.tensor([[[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]]])
+    obj = torch.tensor([[[0.0, 0.0, -0.005]]])  # 5 mm inside the hand surface
+    e = L.object_point_collision_loss(obj, hand, normals, 0.001)
+    assert float(e) == pytest.approx(0.004, abs=1e-6)
+    g = _grad(lambda h: L.object_point_collision_loss(obj, h, normals, 0.001), hand)
+    assert g[0, 0, 2] > 0  # descent lowers the hand surface below the point... i.e. moves it away
+
+
+def test_ground_support_com_and_part_contact():
+    feet = torch.tensor([[[0.0, 0.0, 0.02], [0.1, 0.0, -0.01]]])
+    assert float(L.ground_contact_loss(feet)) == pytest.approx(0.03)
+    g = _grad(L.ground_contact_loss, feet)
+    assert g[0, 0, 2] > 0 and g[0, 1, 2] < 0
+    lo, hi = torch.tensor([[0.0, 0.0, 0.0]]), torch.tensor([[1.0, 1.0, 1.0]])
+    pts = torch.tensor([[[0.5, 0.5, 0.97], [2.0, 0.5, 0.5]]])
+    assert box_penetration(pts, lo, hi)[0].tolist() == pytest.approx([0.03, 0.0], abs=1e-6)
+    g = _grad(lambda q: L.support_collision_loss(q, lo, hi, 0.0), pts)
+    assert g[0, 0, 2] < 0  # pushed up, out through the top
+    com = torch.tensor([[0.2, 0.0]])
+    fxy = torch.tensor([[[0.0, 0.1], [0.0, -0.1]]])
+    g = _grad(lambda c: L.com_support_loss(c, fxy, 0.05), com)
+    assert g[0, 0] > 0
+    sd = torch.tensor([[0.03, 0.01, 0.2, 0.05]])
+    masks = torch.tensor([[True, True, False, False], [False, False, False, True]])
+    w = torch.tensor([[1.0, 1.0]])
+    assert float(L.part_contact_loss(sd, masks, w)) == pytest.approx(0.01 ** 2 + 0.05 ** 2)
+    g = _grad(lambda s: L.part_contact_loss(s, masks, w), sd)
+    assert g[0, 1] > 0 and g[0, 0] == 0 and g[0, 3] > 0
+
+
+def test_grasp_pose_opt_recovers_perturbed_fit():
+    import trimesh
+
+    from saga.body.model import BODY_BONES, BodyParams, default_body
+    from saga.grasp.optimize import GraspOptConfig, ObjectGeometry, grasp_pose_opt
+    from saga.grasp.parts import grasp_parts
+
+    torch.manual_seed(0)
+    bm = default_body()
+    parts = grasp_parts()
+    B = 2
+    upper = torch.tensor([not b.startswith(("pelvis", "upperleg", "lowerleg", "foot")) for b in BODY_BONES])
+    gt = BodyParams.zeros(B)
+    gt.transl[:, 2] = bm.standing_height(gt.phenotype)
+    gt.body_pose[:, upper] += 0.15 * torch.randn_like(gt.body_pose[:, upper])
+    gt.right_hand += 0.1 * torch.rand_like(gt.right_hand)
+    with torch.no_grad():
+        target = bm(gt, marker_ids=parts.markers).markers
+    box = trimesh.creation.box((0.05, 0.05, 0.05))
+    pts, fi = trimesh.sample.sample_surface(box, 2048, seed=0)
+    poses = np.tile(np.eye(4), (B, 1, 1))
+    poses[:, :3, 3] = [0.6, -0.5, 1.0]  # away from the body: only E_fit and the ground act
+    geom = ObjectGeometry.from_object(pts, box.face_normals[fi], ObjectSDF.from_mesh(box.vertices, box.faces), poses)
+    init = gt.detach()
+    init.transl += 0.03 * torch.randn(B, 3)
+    init.body_pose[:, upper] += 0.1 * torch.randn_like(init.body_pose[:, upper])
+    init.right_hand.zero_()
+    start_err = (bm(init, marker_ids=parts.markers).markers - target).norm(dim=-1).mean(1)
+    p, info = grasp_pose_opt(bm, geom, target, torch.zeros(B, 143), torch.zeros(B, 2048), init,
+                             GraspOptConfig(steps=(60, 100, 30)))
+    assert torch.all(start_err > 0.03)
+    assert torch.all(info["marker_err"] < 0.01), info["marker_err"]
