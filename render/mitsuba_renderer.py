@@ -469,3 +469,9 @@ def _barycentric(p: np.ndarray, V: np.ndarray, tri_faces: np.ndarray) -> np.ndar
 
 def _safe(name: str) -> str:
     return "".join(ch if ch.isalnum() or ch == "_" else "_" for ch in name)
+
+
+def probe_variant(variant: str = "llvm_ad_rgb") -> tuple[bool, str]:
+    """(works, why not): loads the variant *and* runs a kernel and a tiny render in a child
+    process (libLLVM 15 loads but crashes on the first kernel)."""
+    return _probe(variant)

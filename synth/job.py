@@ -15,6 +15,9 @@ from synth.config import GenerateConfig, parse_resolution
 from synth.runner import commit_sequence, sequence_id
 
 
+BODY_CLEARANCE = 0.25  # m, body radius added to the paper's start-to-object distance
+
+
 @functools.lru_cache(maxsize=4)
 def _objects(root: str):
     from scenes.objects import load_objects
@@ -75,7 +78,9 @@ def compute_group(cfg: GenerateConfig, group: int, indices: list[int]) -> list:
     rng = group_rng(cfg.seed, group)
     oi = int(rng.integers(len(objs)))
     obj = objs[oi]
-    placement = sample_placement(rng, obj)
+    # The paper's 5 cm - 1.1 m is read as the gap between the standing body and the object:
+    # measured from the body's centre, an object 5 cm away would stand inside the body.
+    placement = sample_placement(rng, obj, distance_range=(BODY_CLEARANCE + 0.05, BODY_CLEARANCE + 1.1))
     pose_name = START_POSES[int(rng.integers(len(START_POSES)))]
     bm = _body(cfg.device)
     grasp_model, motion_model, prior, sources = _models(cfg.grasp_source, cfg.motion_source, cfg.device)
@@ -164,8 +169,11 @@ def post_process(cfg: GenerateConfig, seq_dir: Path, timings: dict) -> None:
         export_usd(scene, seq_dir / "scene.usdc", mode=cfg.usd)
         timings["usd"] = time.perf_counter() - t
     if cfg.render:
-        from render import render_sequence
+        from render.sequence import render_sequence
+        from render.video import sequence_videos
 
         t = time.perf_counter()
-        render_sequence(scene, seq_dir, resolution=(W, H), spp=cfg.spp, progress=False)
+        render_sequence(scene, seq_dir, cameras=[c.name for c in scene.cameras], resolution=(W, H), spp=cfg.spp,
+                        progress=False, seed=int(cfg.seed))
+        sequence_videos(seq_dir, fps=cfg.fps)
         timings["render"] = time.perf_counter() - t

@@ -1,6 +1,6 @@
 """Install-time check run by `make`: Mitsuba's fast CPU variant needs LLVM.
 
-`llvm_ad_rgb` needs libLLVM (15+) at run time; Debian ships it as `libllvm19`.
+`llvm_ad_rgb` needs a recent libLLVM at run time (15 loads but crashes in its first kernel); Debian ships it as `libllvm19`.
 We install it with apt only when the variant cannot load, and never fail the
 install over it: the renderer falls back to `scalar_rgb` with a warning.
 """
@@ -11,12 +11,17 @@ import shutil
 import subprocess
 import sys
 
-_PROBE = "import mitsuba as mi; mi.set_variant('llvm_ad_rgb')"
 
 
 def llvm_variant_loads() -> bool:
-    r = subprocess.run([sys.executable, "-c", _PROBE], capture_output=True, text=True)
-    return r.returncode == 0
+    """True when llvm_ad_rgb compiles and runs a kernel (loading alone is not enough:
+    libLLVM 15 loads, then aborts on the first kernel with 'Cannot select: fminimum')."""
+    from render.mitsuba_renderer import probe_variant
+
+    ok, why = probe_variant("llvm_ad_rgb")
+    if not ok:
+        print(f"mitsuba: llvm_ad_rgb probe failed: {why}")
+    return ok
 
 
 def main() -> int:
