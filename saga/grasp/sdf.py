@@ -3,8 +3,10 @@
 `ObjectSDF` samples the object's signed distance (negative inside) on a regular grid in
 the object's canonical frame once, then answers batched queries by trilinear
 interpolation (`grid_sample`), which is differentiable in the query points. Unsigned
-distance comes from a k-d tree over dense surface samples; the sign from trimesh's
-inside test (the YCB and built-in meshes are watertight). Outside the grid the value is
+distance comes from a k-d tree over dense surface samples, the sign from the nearest
+sample's face normal (trimesh's ray-based inside test needs tens of GB on the 16k-face
+YCB scans; the normal test needs O(N) memory and is exact for closed meshes wherever the
+samples are denser than the wall thickness). Outside the grid the value is
 the distance to the grid box plus the value at the clamped point (an upper bound).
 """
 from __future__ import annotations
@@ -36,10 +38,11 @@ class ObjectSDF:
         axes = [np.linspace(lo[i], hi[i], n[i]) for i in range(3)]
         g = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
         rng = np.random.default_rng(seed)
-        surf, _ = trimesh.sample.sample_surface(mesh, n_surface, seed=rng)
-        dist, _ = cKDTree(np.concatenate([surf, mesh.vertices])).query(g, workers=1)
-        inside = mesh.contains(g)
-        sd = np.where(inside, -dist, dist).reshape(*n).astype(np.float32)
+        surf, fi = trimesh.sample.sample_surface(mesh, n_surface, seed=rng)
+        normals = mesh.face_normals[fi]
+        dist, idx = cKDTree(surf).query(g, workers=1)
+        side = np.einsum("ij,ij->i", g - surf[idx], normals[idx])
+        sd = np.where(side < 0, -dist, dist).reshape(*n).astype(np.float32)
         return cls(torch.from_numpy(sd).to(device), torch.tensor(lo, dtype=torch.float32, device=device),
                    torch.tensor(hi, dtype=torch.float32, device=device))
 

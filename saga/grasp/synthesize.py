@@ -79,13 +79,16 @@ def prepare_object(obj, device="cpu") -> GraspObject:
     pts = np.asarray(obj.points, np.float64)
     nrm = np.asarray(obj.normals, np.float64)
     origins = pts - 1e-4 * nrm
-    locs, ray_idx, _ = mesh.ray.intersects_location(origins, -nrm, multiple_hits=True)
     thick = np.full(len(pts), np.inf)
-    if len(ray_idx):
-        d = np.einsum("ij,ij->i", locs - origins[ray_idx], -nrm[ray_idx])
-        ok = d > 2e-3
-        np.minimum.at(thick, ray_idx[ok], d[ok])
-    sdf = ObjectSDF.from_mesh(obj.vertices, obj.faces, device=device)
+    for s in range(0, len(pts), 128):  # chunks keep the ray-triangle candidate arrays small
+        sl = slice(s, s + 128)
+        locs, ray_idx, _ = mesh.ray.intersects_location(origins[sl], -nrm[sl], multiple_hits=True)
+        if len(ray_idx):
+            ray_idx = ray_idx + s
+            d = np.einsum("ij,ij->i", locs - origins[ray_idx], -nrm[ray_idx])
+            ok = d > 2e-3
+            np.minimum.at(thick, ray_idx[ok], d[ok])
+    sdf = ObjectSDF.from_mesh(obj.vertices, obj.faces, spacing=0.003, max_cells=96, device=device)
     return GraspObject(obj.id, np.asarray(obj.vertices, np.float32), np.asarray(obj.faces), pts.astype(np.float32),
                        nrm.astype(np.float32), thick.astype(np.float32), sdf, float(obj.height_offset))
 
