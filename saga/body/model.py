@@ -246,10 +246,15 @@ class BodyModel(torch.nn.Module):
         return T, W, coeffs
 
     def skin(self, T: torch.Tensor, rest_v: torch.Tensor, vertex_ids: Optional[torch.Tensor]) -> torch.Tensor:
-        """Linear blend skinning of (B, Vs, 3) rest vertices with (B, J, 4, 4) transforms."""
+        """Linear blend skinning of (B, Vs, 3) rest vertices with (B, J, 4, 4) transforms.
+
+        One GEMM blends the bone transforms per vertex; the 3x3 apply is written out
+        elementwise (batched tiny matmuls are slow on CPU, forward and backward)."""
         Wv = self.skin_weights if vertex_ids is None else self.skin_weights[vertex_ids]
-        A = torch.einsum("vj,bjrc->bvrc", Wv, T[:, :, :3, :])  # (B, Vs, 3, 4)
-        return (A[..., :3] @ rest_v[..., None]).squeeze(-1) + A[..., 3]
+        B, J = T.shape[:2]
+        A = (Wv @ T[:, :, :3, :].permute(1, 0, 2, 3).reshape(J, B * 12)).reshape(-1, B, 3, 4).transpose(0, 1)
+        x, y, z = rest_v.unbind(-1)
+        return A[..., 0] * x[..., None] + A[..., 1] * y[..., None] + A[..., 2] * z[..., None] + A[..., 3]
 
     # --- forward ---------------------------------------------------------------
     def forward(self, params: BodyParams, vertex_ids: Optional[torch.Tensor] = None,
