@@ -1,0 +1,276 @@
+"""Mocap ingestion: readers on real clips, retargeting round trip, windows, contacts, mirroring, split."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "motion"
+needs_data = pytest.mark.skipif(not SHARED.is_dir(), reason="../shared/data/motion not present")
+
+
+def _stature(clip, frame=0):
+    """Head-end height above the lowest foot point of the clip (metres)."""
+    hd = clip.tails[frame, [i for i, n in enumerate(clip.bone_names) if n.lower() == "head"][0], 2]
+    floor = min(clip.heads[:, :, 2].min(), clip.tails[:, :, 2].min())
+    return hd - floor
+
+
+@needs_data
+def test_asf_amc_cmu():
+    from saga.data.asf_amc import load_asf_amc, read_asf
+
+    sk = read_asf(SHARED / "cmu/asfamc/02/02.asf")
+    assert len(sk.bones) == 31 and abs(sk.metres_per_unit - 0.056444) < 1e-5
+    c = load_asf_amc(SHARED / "cmu/asfamc/02/02_01.amc", SHARED / "cmu/asfamc/02/02.asf")
+    assert c.num_frames == 343 and c.fps == 120.0 and c.num_bones == 31
+    assert 1.5 <= c.rest_height() <= 1.9  # head end to toe end, T-pose
+    assert 1.4 <= _stature(c) <= 1.9
+    # left side on +x, feet forward along -y (Anny's rest convention), pelvis ~1 m up while walking
+    assert c.rest_heads[c.index("lfemur"), 0] > 0 > c.rest_heads[c.index("rfemur"), 0]
+    toe = c.rest_tails[c.index("ltoes")] - c.rest_heads[c.index("ltoes")]
+    assert toe[1] < -0.5 * np.linalg.norm(toe)
+    assert 0.8 < np.median(c.heads[:, 0, 2]) < 1.1
+    # rotations are proper and bone tails follow them
+    R = c.rotations[10]
+    assert np.allclose(R @ np.swapaxes(R, -1, -2), np.eye(3), atol=1e-6)
+    assert np.allclose(np.linalg.det(R), 1, atol=1e-6)
+
+
+@needs_data
+def test_asf_amc_hdm05_and_tree():
+    from saga.data.sources import find_asf, find_clips
+
+    amc = SHARED / "hdm05/grabHighR/HDM_bd_grabHighR_001_120.amc"
+    assert find_asf(amc, SHARED).name == "HDM_bd.asf"
+    assert find_asf(SHARED / "cmu/asfamc/02/02_01.amc", SHARED).name == "02.asf"
+    files = {f.clip_id: f for f in find_clips(SHARED)}
+    f = files["hdm05/grabHighR/HDM_bd_grabHighR_001_120"]
+    c = f.load()
+    assert f.source == "hdm05" and c.fps == 120.0 and c.num_bones == 31
+    assert c.num_frames == sum(1 for ln in amc.read_text(errors="replace").splitlines() if ln.strip().isdigit())
+    assert 1.5 <= c.rest_height() <= 1.9
+    assert sum(f.kind == "amc" for f in files.values()) == 15 + 113 - 1  # 14 CMU + 113 HDM05
+
+
+def test_asf_lookup_rules(tmp_path):
+    from saga.data.sources import find_asf
+
+    (tmp_path / "asf").mkdir()
+    (tmp_path / "asf" / "HDM_bd.asf").write_text("x")
+    (tmp_path / "asf" / "HDM_b.asf").write_text("x")
+    d = tmp_path / "grab" / "deeper"
+    d.mkdir(parents=True)
+    (d / "HDM_bd_grab_001_120.amc").write_text("1\n")
+    assert find_asf(d / "HDM_bd_grab_001_120.amc", tmp_path).name == "HDM_bd.asf"  # longest prefix
+    (d / "other.amc").write_text("1\n")
+    with pytest.raises(FileNotFoundError, match="no ASF"):
+        find_asf(d / "other.amc", tmp_path)
+
+
+@needs_data
+def test_bvh_cgspeed():
+    from saga.data.bvh import read_bvh
+
+    c = read_bvh(SHARED / "cmu/bvh/131_01.bvh")
+    assert c.num_frames == 994 and c.fps == 120.0 and c.num_bones == 31
+    assert c.bone_names[:3] == ["Hips", "LHipJoint", "LeftHip"]
+    # CMU units x 0.056444: subject 131 is short (head end ~1.45 m above the floor)
+    assert 1.35 <= _stature(c) <= 1.9
+    assert 0.8 < c.heads[0, 0, 2] < 1.05
+
+
+def test_bvh_bad_input(tmp_path):
+    from saga.data.bvh import read_bvh
+
+    p = tmp_path / "x.bvh"
+    p.write_text("HIERARCHY\nROOT a\n{\nOFFSET 0 0 0\nCHANNELS 3 Xposition Yposition Zposition\n}\n")
+    with pytest.raises(ValueError, match="MOTION"):
+        read_bvh(p)
+
+
+@needs_data
+def test_amp_npz_walk():
+    from saga.data.amp_npz import read_amp_npz
+
+    c = read_amp_npz(SHARED / "cmu/amp_npz/amp_humanoid_walk.npz")
+    assert c.num_frames == 154 and c.fps == 60.0 and c.num_bones == 15
+    head = c.heads[:, c.index("head"), 2] - c.heads[:, [c.index("left_foot"), c.index("right_foot")], 2].min()
+    assert 1.1 < np.median(head) < 1.5  # head joint (base of the skull) above the feet, metres
+    # walks forward = -y after the turn to Anny's facing
+    d = c.heads[-1, 0] - c.heads[0, 0]
+    assert d[1] < -1.0
+
+
+@pytest.fixture(scope="module")
+def retargeted():
+    if not SHARED.is_dir():
+        pytest.skip("no shared data")
+    from saga.data.asf_amc import load_asf_amc
+    from saga.data.retarget import Retargeter
+
+    torch.set_num_threads(2)
+    rt = Retargeter()
+    c = load_asf_amc(SHARED / "cmu/asfamc/02/02_01.amc", SHARED / "cmu/asfamc/02/02.asf", name="cmu/02_01")
+    c = c.segment(0, 200)  # 50 frames at 30 fps
+    return rt, c, rt(c)
+
+
+def test_retarget_round_trip(retargeted):
+    from saga.data.retarget import FixedShapeBody
+
+    rt, clip, r = retargeted
+    assert r.params.batch_size == 50 and r.markers.shape == (50, 79, 3) and r.joints.shape == (50, 104, 3)
+    err = (r.markers - r.cmu_markers).norm(dim=-1)
+    assert err.mean() <= 0.01, err.mean()  # default-rig fit vs the cmu_mb-posed mesh
+    # the stored markers are what BodyModel gives for the stored params
+    out = rt.bm(r.params, marker_ids=rt.marker_ids)
+    assert torch.allclose(out.markers, r.markers, atol=1e-4)
+    # feet on the floor, no sliding added where the source foot is planted
+    st = r.stats
+    assert abs(float(out.joints[..., 2].min())) < 0.3
+    assert st["anny_slide_m_per_frame"] <= st["src_slide_m_per_frame"] + 0.003
+    # FixedShapeBody = BodyModel
+    ids = torch.arange(0, 13718, 97)
+    j, v = FixedShapeBody(rt.bm, r.params.phenotype[:1], ids)(r.params)
+    o = rt.bm(r.params, vertex_ids=ids)
+    assert torch.allclose(j, o.joints, atol=1e-5) and torch.allclose(v, o.vertices, atol=1e-5)
+
+
+def test_retarget_feet_on_ground(retargeted):
+    rt, clip, r = retargeted
+    from saga.data.retarget import vertex_set
+
+    ids = torch.cat([vertex_set("left_foot"), vertex_set("right_foot")])
+    z = rt.bm(r.params, vertex_ids=ids).vertices[..., 2].min(1).values
+    assert float(torch.quantile(z, 0.05)).__abs__() < 1e-3 and float(z.median()) < 0.03
+
+
+def test_windows_canonical_and_mirror(retargeted):
+    from saga.body.markers import load_marker_set
+    from saga.data import clips as C
+    from saga.data.dataset import retarget_to_frames
+
+    rt, clip, r = retargeted
+    fr = retarget_to_frames(r, rt)
+    w = C.make_windows(fr, rt.bm.bone_labels, stride=10)
+    assert w["markers"].shape[1:] == (61, 79, 3) and w["joints"].shape[1:] == (61, 104, 3)
+    assert w["padded"].all()  # 50 frames < 61: padded with the first frame
+    lab = rt.bm.bone_labels
+    J = w["joints"].astype(np.float32)
+    # origin: first-frame pelvis on the ground; shoulders along +x; z up unchanged
+    assert np.allclose(J[:, 0, 0, :2], 0, atol=1e-2)
+    d = J[:, 0, lab.index("upperarm01.R")] - J[:, 0, lab.index("upperarm01.L")]
+    assert np.all(d[:, 0] > 0) and np.allclose(d[:, 1], 0, atol=2e-3)
+    assert np.allclose(w["transform"][:, :3, :3] @ [0, 0, 1], [0, 0, 1], atol=1e-6)
+    # a walking body moves forward: +y in the canonical frame
+    assert (w["root_traj"][:, -1, 1] - w["root_traj"][:, 0, 1]).mean() > 0.3
+    rt_ = w["root_traj"]
+    assert np.allclose(rt_[..., 2] ** 2 + rt_[..., 3] ** 2, 1, atol=1e-5)
+    # canonicalization is invariant to a world yaw + shift of the input
+    a = 0.7
+    Rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    fr2 = {k: v.copy() for k, v in fr.items()}
+    for k in ("markers", "joints", "foot_centroid", "transl"):
+        fr2[k] = fr[k] @ Rz.T + [3.0, -2.0, 0.0]
+    from saga.body.rotations import matrix_to_rot6d, rot6d_to_matrix
+
+    fr2["global_orient"] = matrix_to_rot6d(torch.as_tensor(Rz, dtype=torch.float32) @ rot6d_to_matrix(
+        torch.as_tensor(fr["global_orient"]))).numpy()
+    w2 = C.make_windows(fr2, lab, stride=10)
+    assert np.allclose(w2["markers"], w["markers"], atol=1e-4)
+    assert np.allclose(w2["global_orient"], w["global_orient"], atol=1e-4)
+    # mirroring: twice = identity; mirrored body params give the mirrored joints
+    ms = load_marker_set("motion79")
+    pm = C.PoseMirror(rt.bm)
+    one = {k: v[0] for k, v in w.items()}
+    m = C.mirror_window(one, ms.mirror_index(), pm.joint_mirror, pm)
+    mm = C.mirror_window(m, ms.mirror_index(), pm.joint_mirror, pm)
+    assert np.allclose(mm["markers"], one["markers"], atol=1e-6)
+    assert np.allclose(mm["body_pose"], one["body_pose"], atol=1e-4)
+    assert (m["foot_contact"][:, 0] == one["foot_contact"][:, 2]).all()
+    from saga.body import BodyParams
+
+    n = 61
+    p = BodyParams.zeros(n).replace(transl=torch.as_tensor(m["transl"]), global_orient=torch.as_tensor(m["global_orient"]),
+                                    body_pose=torch.as_tensor(m["body_pose"]),
+                                    phenotype=r.params.phenotype[:1].expand(n, 6).clone())
+    jm = rt.bm(p).joints.numpy()
+    body_joints = [lab.index(b) for b in ("upperarm01.L", "lowerarm01.R", "foot.L", "lowerleg01.R", "head")]
+    assert np.abs(jm[:, body_joints] - m["joints"][:, body_joints].astype(np.float32)).max() < 0.03
+
+
+def test_contact_labels_planted_vs_sliding():
+    from saga.data.clips import contact_labels
+
+    T, fps = 30, 30.0
+    planted = np.zeros((T, 3))
+    planted[:, 0] = 0.2  # still, on the floor
+    sliding = np.stack([np.linspace(0, 0.6, T), np.zeros(T), np.zeros(T)], 1)  # 0.6 m in 1 s on the floor
+    lifted = np.stack([np.zeros(T), np.zeros(T), np.full(T, 0.2)], 1)  # still but 20 cm up
+    cen = np.stack([planted, sliding, lifted, planted], 1)
+    z = cen[..., 2].copy()
+    c = contact_labels(z, cen, fps)
+    assert c[:, 0].all() and not c[:, 1].any() and not c[:, 2].any() and c[:, 3].all()
+
+
+def test_split_deterministic():
+    from saga.data.clips import split_of
+
+    ids = [f"hdm05/x/clip_{i:03d}" for i in range(400)]
+    a = [split_of(i) for i in ids]
+    assert a == [split_of(i) for i in ids]
+    frac = a.count("val") / len(a)
+    assert 0.05 < frac < 0.16
+    assert split_of("cmu/asfamc/02/02_01") == split_of("cmu/asfamc/02/02_01", 0.1)
+
+
+def test_window_starts_and_pad():
+    from saga.data.clips import pad_frames, window_starts
+
+    assert window_starts(61) == [0] and window_starts(30) == [0]
+    s = window_starts(200, 61, 15)
+    assert s[0] == 0 and s[-1] == 139 and all(b - a <= 15 for a, b in zip(s, s[1:]))
+    a = pad_frames(np.arange(10)[:, None])
+    assert a.shape == (61, 1) and (a[:52] == 0).all() and (a[-10:, 0] == np.arange(10)).all()
+
+
+@needs_data
+def test_cli_builds_shards(tmp_path):
+    from synth.cli import main
+
+    src = tmp_path / "src" / "cmu" / "02"
+    src.mkdir(parents=True)
+    (src / "02.asf").symlink_to(SHARED / "cmu/asfamc/02/02.asf")
+    (src / "02_01.amc").symlink_to(SHARED / "cmu/asfamc/02/02_01.amc")
+    out = tmp_path / "ds"
+    rc = main(["data", "mocap", "--source", str(tmp_path / "src"), "--out", str(out), "--max-frames", "70",
+               "--stride", "5", "--quiet"])
+    assert rc == 0
+    from saga.data.dataset import MocapWindows
+
+    ds = MocapWindows(out, split=None)
+    assert len(ds) == 3 and ds.index["version"] == 1
+    w = ds[0]
+    assert w["markers"].shape == (61, 79, 3) and w["markers"].dtype == np.float32
+    assert w["foot_contact"].shape == (61, 4) and w["root_traj"].shape == (61, 4)
+    assert ds.clip_id(0) == "cmu/02/02_01"
+    b = next(ds.iter_batches(2, mirror_prob=1.0))
+    assert b["markers"].shape == (2, 61, 79, 3)
+
+
+def test_cli_grasps_not_built(capsys):
+    from synth.cli import main
+
+    import importlib
+
+    try:
+        mod = importlib.import_module("saga.grasp.dataset")
+    except ModuleNotFoundError:
+        mod = None
+    if mod is not None and hasattr(mod, "run"):
+        pytest.skip("saga.grasp.dataset provides the command")
+    assert main(["data", "grasps"]) == 3
+    assert "not built yet" in capsys.readouterr().err
