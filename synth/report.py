@@ -466,17 +466,19 @@ def build_report(run_dir, recompute: bool = False, volume: bool = True, num_sequ
             images.append(p)
             doc.img(os.path.relpath(p, run_dir).replace(os.sep, "/"), caption)
 
-    doc.h("Distributions")
-    add(fig_histograms(ev, recs, img_dir / "metric_histograms.png"),
-        "Per-sequence metrics (red dashed: the paper's mean where it reports one; black: our mean).")
+    hist = fig_histograms(ev, recs, img_dir / "metric_histograms.png")
+    if hist is not None:
+        doc.h("Distributions")
+        add(hist, "Per-sequence metrics (red dashed: the paper's mean where it reports one; black: our mean).")
     table = per_object_table(ev, recs)
     if table:
         doc.h("Per object")
         doc.table(["object", "attempted", "done", "evaluated", "grasp success", "success rate"],
                   [[o["object"], o["total"], o["done"], o["evaluated"], o["success"],
                     _fmt(o["success"] / o["evaluated"], 3) if o["evaluated"] else "n/a"] for o in table])
-        add(fig_per_object(table, img_dir / "per_object.png"),
-            "Per object: fraction of attempts that finished, and grasp success of the evaluated ones.")
+        if done:
+            add(fig_per_object(table, img_dir / "per_object.png"),
+                "Per object: fraction of attempts that finished, and grasp success of the evaluated ones.")
     doc.h("Stage timings")
     if summary.get("mean_stage_s"):
         doc.table(["stage", "mean seconds / sequence"], [[k, _fmt(v)] for k, v in sorted(summary["mean_stage_s"].items(),
