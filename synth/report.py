@@ -499,7 +499,7 @@ def build_report(run_dir, recompute: bool = False, volume: bool = True, num_sequ
     if motions:
         doc.h("Contact maps")
         add(fig_contact(list(motions), motions, img_dir / "contact_maps.png"),
-            "Predicted contact: object points coloured by object_contact (0 black to 1 yellow), and the right hand "
+            "Predicted contact: object points coloured by object_contact (0 dark purple to 1 yellow), and the right hand "
             "at the last frame coloured by body_contact.")
         for sid in motions:
             add(fig_turntable(run_dir / "sequences" / sid / "contact", img_dir / f"contact_render_{sid}.png"),
