@@ -163,21 +163,30 @@ def marker_apd(markers: torch.Tensor) -> float:
 
 @torch.no_grad()
 def evaluate_samples(model: WholeGraspVAE, data: GraspTensors, n: int = 16, seed: int = 0) -> dict:
-    """Prior samples per object of `data`: diversity (marker APD) beside the data's own, and plausibility
-    (each sample's mean marker distance to its nearest data grasp of that object), in cm, averaged over objects."""
+    """Prior samples per object, like for like with the data: for up to n grasps of each object, one
+    sample conditioned on that grasp's cloud (its placement yaw) and height. Reports, in cm and averaged
+    over objects, the samples' marker APD beside the same grasps' APD, and plausibility (each sample's
+    mean marker distance to the nearest data grasp of that object)."""
     from saga.grasp.vae import sample_grasps
 
     rows = []
-    for u in sorted(set(data.cloud.tolist())):
-        sel = torch.nonzero(data.cloud == u).flatten()
-        h = float(data.object_height[sel].mean())
-        s = sample_grasps(model, data.points[u], data.normals[u], h, n=n, seed=seed + u)
-        gt = data.markers[sel].to(s["markers"].device)
-        nearest = (s["markers"][:, None] - gt[None]).norm(dim=-1).mean(-1).min(dim=1).values  # (n,)
-        row = {"apd_cm": marker_apd(s["markers"]) * 100, "data_apd_cm": marker_apd(gt) * 100,
+    oid = [data.object_ids[c] for c in data.cloud.tolist()]
+    for o in sorted(set(oid)):
+        sel = [i for i, x in enumerate(oid) if x == o]
+        pick = sel[:: max(1, len(sel) // n)][:n]
+        samples = []
+        for j, i in enumerate(pick):
+            u = int(data.cloud[i])
+            s = sample_grasps(model, data.points[u], data.normals[u], float(data.object_height[i]), n=1,
+                              seed=seed * 7919 + j)
+            samples.append(s)
+        sm = torch.cat([s["markers"] for s in samples])
+        gt = data.markers[sel].to(sm.device)
+        nearest = (sm[:, None] - gt[None]).norm(dim=-1).mean(-1).min(dim=1).values
+        row = {"apd_cm": marker_apd(sm) * 100, "data_apd_cm": marker_apd(data.markers[pick]) * 100,
                "nearest_data_cm": float(nearest.mean()) * 100}
         if model.config.has_contacts:
-            row["mean_object_contact"] = float(s["object_contact"].mean())
+            row["mean_object_contact"] = float(torch.cat([s["object_contact"] for s in samples]).mean())
             row["data_object_contact"] = float(data.object_contact[sel].mean())
         rows.append(row)
     return {k: float(np.mean([r[k] for r in rows])) for k in rows[0]} | {"objects": len(rows)}
