@@ -207,8 +207,8 @@ def train(model: WholeGraspVAE, data: GraspTensors, epochs: int, *, val: Optiona
     weights = weights or LossWeights()
     device = torch.device(device)
     model.to(device).train()
-    if model.config.kind == "grabnet" and start_epoch == 0:
-        model.fit_transl_offset(data.markers.to(device))
+    if start_epoch == 0:
+        model.init_from_data(data.markers.to(device))
     optimizer = optimizer or torch.optim.Adam(model.parameters(), lr=lr)
     history = list(history or [])
     bt = Batcher(model, data, device)

@@ -207,6 +207,16 @@ class WholeGraspVAE(nn.Module):
         return default_body(device)
 
     @torch.no_grad()
+    def init_from_data(self, markers: torch.Tensor) -> None:
+        """Start the marker decoder at the data's mean grasp (markers (G, N, 3) object-centred): the
+        bodies sit ~0.5 m from the object centre, which a zero-initialized output would take many
+        epochs to reach. GrabNet-style: the decoded root is offset instead."""
+        if self.config.kind == "grabnet":
+            self.fit_transl_offset(markers)
+        else:
+            self.dec_markers.bias.copy_(markers.mean(dim=0).reshape(-1).to(self.dec_markers.bias))
+
+    @torch.no_grad()
     def fit_transl_offset(self, markers: torch.Tensor) -> None:
         """Centre the decoded root at the data's mean body position: markers (G, N, 3) object-centred."""
         if self.config.kind != "grabnet":
