@@ -23,6 +23,7 @@ import torch
 
 from saga.body.model import BodyModel, BodyParams
 from saga.body.rotations import matrix_to_rot6d, rot6d_to_matrix
+from saga.geometry import nearest
 from saga.objgeom import ObjectGeometry
 
 
@@ -77,13 +78,6 @@ def _lerp_params(a: BodyParams, b: BodyParams, T: int) -> BodyParams:
     # re-orthonormalize the interpolated root rotations
     out["global_orient"] = matrix_to_rot6d(rot6d_to_matrix(out["global_orient"]))
     return BodyParams(**out)
-
-
-def _min_dist2(x: torch.Tensor, y: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """(B, N, 3), (B, M, 3) -> squared distance (B, N) and index (B, N) of the nearest y."""
-    d = torch.cdist(x, y)
-    m, i = d.min(dim=-1)
-    return m.square(), i
 
 
 class GraspMotionOpt:
@@ -161,14 +155,14 @@ class GraspMotionOpt:
                 L["support"] = cfg.w_support * torch.relu(-obj.support_sdf(v)).mean(-1).sum() / T
                 kf = cfg.contact_frames
                 if cont_pts.shape[0] > 0:
-                    d2, _ = _min_dist2(cont_pts[None].expand(kf, -1, -1), vh[-kf:, :n_rh])
+                    d2, _ = nearest(cont_pts[None].expand(kf, -1, -1), vh[-kf:, :n_rh])
                     L["cont"] = cfg.w_cont * d2.mean()
                 # E_g: the palm faces the closest object point, within palm_radius. The palm normal
                 # is the rest palm normal carried by the wrist bone (one normal per frame).
                 Rw = out.bone_poses[:, wrist, :3, :3] @ rest_wrist_T  # (T, 3, 3) rest -> posed
                 npalm = (Rw @ palm_n)[:, None, :]  # (T, 1, 3)
                 vp = vh[:, palm_local]
-                d2, idx = _min_dist2(vp, obj.points[None].expand(T, -1, -1))
+                d2, idx = nearest(vp, obj.points[None].expand(T, -1, -1))
                 near = (d2.sqrt() < cfg.palm_radius).float()
                 to_obj = torch.nn.functional.normalize(obj.points[idx] - vp, dim=-1)
                 cos = (npalm * to_obj).sum(-1)

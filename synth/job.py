@@ -52,10 +52,10 @@ def _grasp_object(obj_index: int, root: str, device: str):
 
 @functools.lru_cache(maxsize=64)
 def _sdf(mesh_hash: str, obj_index: int, root: str):
-    from saga.grasp.sdf import ObjectSDF
+    from saga.geometry import SDFGrid
 
     obj = _objects(root)[obj_index]
-    return ObjectSDF.from_mesh(obj.vertices, obj.faces)
+    return SDFGrid.from_mesh(obj.vertices, obj.faces)  # cached on disk by mesh hash
 
 
 def group_rng(seed: int, group: int) -> np.random.Generator:

@@ -5,7 +5,8 @@ import pytest
 import torch
 
 from saga.grasp import losses as L
-from saga.grasp.sdf import ObjectSDF, box_penetration
+from saga.geometry import SDFGrid
+from saga.grasp.sdf import box_penetration
 
 torch.set_num_threads(1)
 
@@ -42,7 +43,7 @@ def _sphere_sdf():
     import trimesh
 
     s = trimesh.creation.icosphere(subdivisions=4, radius=0.05)
-    return ObjectSDF.from_mesh(s.vertices, s.faces, spacing=0.004, n_surface=20000)
+    return SDFGrid.from_mesh(s.vertices, s.faces, resolution=0.004)
 
 
 def test_sdf_grid_matches_sphere_and_hand_collision_pushes_out():
@@ -113,7 +114,7 @@ def test_grasp_pose_opt_recovers_perturbed_fit():
     pts, fi = trimesh.sample.sample_surface(box, 2048, seed=0)
     poses = np.tile(np.eye(4), (B, 1, 1))
     poses[:, :3, 3] = [0.6, -0.5, 1.0]  # away from the body: only E_fit and the ground act
-    geom = ObjectGeometry.from_object(pts, box.face_normals[fi], ObjectSDF.from_mesh(box.vertices, box.faces), poses)
+    geom = ObjectGeometry.from_object(pts, box.face_normals[fi], SDFGrid.from_mesh(box.vertices, box.faces), poses)
     init = gt.detach()
     init.transl += 0.03 * torch.randn(B, 3)
     init.body_pose[:, upper] += 0.1 * torch.randn_like(init.body_pose[:, upper])

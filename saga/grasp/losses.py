@@ -8,17 +8,7 @@ from __future__ import annotations
 
 import torch
 
-
-def nearest(x: torch.Tensor, y: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """(B, N, 3), (B, M, 3) -> squared distance (B, N) to and index (B, N) of the nearest y.
-
-    The index search runs without autograd (chunked); the distance of the chosen pairs is
-    then recomputed with gradients, so backward costs O(N) instead of O(N M).
-    """
-    with torch.no_grad():
-        idx = torch.cat([torch.cdist(xc, y).argmin(dim=-1) for xc in x.split(4096, dim=1)], 1)
-    yn = torch.gather(y, 1, idx[..., None].expand(-1, -1, 3))
-    return (x - yn).square().sum(-1), idx
+from saga.geometry import nearest, vertex_normals  # noqa: F401 (re-exported for the losses)
 
 
 def marker_fit_loss(markers: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -123,11 +113,3 @@ def com_support_loss(com_xy: torch.Tensor, feet_xy: torch.Tensor, radius: float 
     return torch.relu((com_xy - centre).norm(dim=-1) - radius).square()
 
 
-def vertex_normals(verts: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
-    """(B, V, 3), (F, 3) -> (B, V, 3) area-weighted unit vertex normals."""
-    v0, v1, v2 = (verts[:, faces[:, k]] for k in range(3))
-    fn = torch.cross(v1 - v0, v2 - v0, dim=-1)
-    n = torch.zeros_like(verts)
-    for k in range(3):
-        n = n.index_add(1, faces[:, k], fn)
-    return torch.nn.functional.normalize(n, dim=-1)

@@ -24,7 +24,8 @@ import torch
 from saga.body.model import BODY_BONES, HAND_BONES, BodyModel, BodyParams
 from saga.grasp import losses as L
 from saga.grasp.parts import PARTS, GraspParts, grasp_parts
-from saga.grasp.sdf import ObjectSDF, to_object_frame
+from saga.geometry import SDFGrid
+from saga.grasp.sdf import to_object_frame
 
 
 @dataclass
@@ -32,13 +33,13 @@ class ObjectGeometry:
     """The object and its support as the losses see them (batch B, world frame)."""
     points: torch.Tensor  # (B, O, 3) surface points (O = 2048)
     normals: torch.Tensor  # (B, O, 3) outward unit normals
-    sdf: ObjectSDF  # canonical-frame signed distance
+    sdf: SDFGrid  # canonical-frame signed distance
     pose: torch.Tensor  # (B, 4, 4) object canonical -> world
     support_lo: Optional[torch.Tensor] = None  # (B, 3) support box corners (world), or None
     support_hi: Optional[torch.Tensor] = None
 
     @classmethod
-    def from_object(cls, points: np.ndarray, normals: np.ndarray, sdf: ObjectSDF, poses: np.ndarray,
+    def from_object(cls, points: np.ndarray, normals: np.ndarray, sdf: SDFGrid, poses: np.ndarray,
                     support_boxes: Optional[np.ndarray] = None, device="cpu") -> "ObjectGeometry":
         """points/normals (O, 3) canonical; poses (B, 4, 4); support_boxes (B, 2, 3) world AABBs or None."""
         T = torch.as_tensor(np.asarray(poses), dtype=torch.float32, device=device)

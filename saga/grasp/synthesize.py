@@ -35,7 +35,7 @@ from saga.body.rotations import matrix_to_rot6d, rot6d_to_matrix
 from saga.grasp import losses as L
 from saga.grasp.optimize import Evaluator, ObjectGeometry, body_limit_loss, hand_limit_loss, run_stage, _body_prior
 from saga.grasp.parts import PARTS, grasp_parts
-from saga.grasp.sdf import ObjectSDF
+from saga.geometry import SDFGrid
 
 # posture prior weights per body bone (L2 on axis-angles): the reaching arm is free-ish
 _BONE_W = torch.tensor([
@@ -67,7 +67,7 @@ class GraspObject:
     points: np.ndarray  # (O, 3) the 2048 label points
     normals: np.ndarray  # (O, 3)
     thickness: np.ndarray  # (O,) inward ray length to the opposite surface, m (inf: none)
-    sdf: ObjectSDF
+    sdf: SDFGrid
     height_offset: float
 
 
@@ -88,7 +88,7 @@ def prepare_object(obj, device="cpu") -> GraspObject:
             d = np.einsum("ij,ij->i", locs - origins[ray_idx], -nrm[ray_idx])
             ok = d > 2e-3
             np.minimum.at(thick, ray_idx[ok], d[ok])
-    sdf = ObjectSDF.from_mesh(obj.vertices, obj.faces, spacing=0.003, max_cells=96, device=device)
+    sdf = SDFGrid.from_mesh(obj.vertices, obj.faces, resolution=0.003, max_cells=96, device=device)
     return GraspObject(obj.id, np.asarray(obj.vertices, np.float32), np.asarray(obj.faces), pts.astype(np.float32),
                        nrm.astype(np.float32), thick.astype(np.float32), sdf, float(obj.height_offset))
 
@@ -154,11 +154,11 @@ def _rand_perp(n: np.ndarray, rng) -> np.ndarray:
     return np.cos(phi) * t + np.sin(phi) * b
 
 
-def _ray_extent(sdf: ObjectSDF, start: np.ndarray, direction: np.ndarray, max_d: float = 0.15) -> float:
+def _ray_extent(sdf: SDFGrid, start: np.ndarray, direction: np.ndarray, max_d: float = 0.15) -> float:
     """Distance from `start` along `direction` to where the object's SDF turns positive (exit)."""
     ts = np.linspace(0.0, max_d, 76)
     pts = torch.as_tensor(start[None] + ts[:, None] * direction[None], dtype=torch.float32)[None]
-    s = sdf.query(pts.to(sdf.grid.device))[0].cpu().numpy()
+    s = sdf.query(pts.to(sdf.lo.device))[0].cpu().numpy()
     out = np.nonzero(s > 0.0)[0]
     return float(ts[out[0]]) if len(out) else max_d
 

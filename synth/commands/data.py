@@ -9,7 +9,7 @@ import argparse
 import importlib
 import sys
 
-GRASPS_MODULE = "saga.grasp.dataset"
+GRASPS_MODULE = "synth.grasp_data"
 
 
 def _grasps_module():
