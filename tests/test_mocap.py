@@ -261,16 +261,11 @@ def test_cli_builds_shards(tmp_path):
     assert b["markers"].shape == (2, 61, 79, 3)
 
 
-def test_cli_grasps_not_built(capsys):
+def test_cli_grasps_not_built(capsys, monkeypatch):
+    """The `grasps` entry imports its module lazily and says so when it is missing."""
+    import synth.commands.data as data_cmd
     from synth.cli import main
 
-    import importlib
-
-    try:
-        mod = importlib.import_module("saga.grasp.dataset")
-    except ModuleNotFoundError:
-        mod = None
-    if mod is not None and hasattr(mod, "run"):
-        pytest.skip("saga.grasp.dataset provides the command")
+    monkeypatch.setattr(data_cmd, "GRASPS_MODULE", "saga.no_such_module_for_test")
     assert main(["data", "grasps"]) == 3
     assert "not built yet" in capsys.readouterr().err

@@ -10,14 +10,19 @@ Two steps:
    T-pose or arms-down BVH rest vs Anny's A-pose). The root follows the source root
    translation, scaled by the ratio of leg lengths; the phenotype's height is chosen
    so that Anny's leg length matches the subject's.
-2. Express every frame on the default rig (`saga.body.BodyModel`): per default bone,
-   a weighted Kabsch fit of its most-weighted vertices between the rest mesh and the
-   cmu_mb-posed mesh gives its world orientation (closed form, as
-   `anny.AnnyInverter`'s joint-wise registration); world orientations are turned
-   into local-bone axis-angles, then a short batched Adam fit on markers and a vertex
-   sample refines all frames of a clip at once. A foot-lock term keeps the heel and
-   toe still in frames where the source foot is planted, and a per-clip height
-   offset puts the soles on the floor.
+2. Express every frame on the default rig (`saga.body.BodyModel`) in closed form,
+   root to leaves (`DefaultRigFitter.initial_params`, in the spirit of
+   `anny.AnnyInverter`'s joint-wise registration): each bone's head is where its posed
+   parent puts it; a bone with skin of its own takes the rotation about that head that
+   best maps its most-weighted rest vertices onto the cmu_mb-posed ones, pinned by where
+   its skinned children's heads must go (weighted Kabsch); a bone without (clavicle,
+   shoulder01, neck) turns so its first skinned descendant's head lands right. World
+   orientations become local-bone axis-angles. An optional batched Adam refinement
+   (`steps` > 0; off by default: it adds frame-to-frame jitter for no accuracy gain)
+   fits markers + a vertex sample with a foot-lock term. A per-clip height offset puts
+   the soles on the floor.
+Measured (docs/benchmarks/mocap.md): round-trip marker error ~0.5 cm on CMU walks, and the
+feet slide no more than the source's where the source foot is planted.
 """
 from __future__ import annotations
 
@@ -281,6 +286,8 @@ class DefaultRigFitter:
         self.dominant = [bool(j > 0 and (W[:, j] > 0.5).sum() >= 4) for j in range(J)]
         parents = self.bm.bone_parents
         kids = [[c for c in range(J) if parents[c] == j] for j in range(J)]
+        self.dominant_kids = [[c for c in kids[j] if self.dominant[c]] for j in range(J)]
+        self.child_weight = 30.0  # relative to the bone's own vertex weights
         self.aim = []
         for j in range(J):
             d = kids[j][0] if kids[j] else -1
@@ -324,8 +331,13 @@ class DefaultRigFitter:
             if self.dominant[j]:
                 xr = X[j] - h[j]
                 yr = Y[:, j] - H[:, j, None]
-                # rotation about the head only: redo Kabsch without centring
+                # rotation about the head only (Kabsch without centring)
                 M = torch.einsum("tk,tki,kj->tij", w[:, j], yr, xr)
+                # pinned by where the skinned children's heads must go, so errors do not pile up the chain
+                wsum = w[:, j].sum(-1)
+                for k in self.dominant_kids[j]:
+                    M = M + self.child_weight * wsum[:, None, None] * torch.einsum(
+                        "ti,j->tij", goal[:, k] - H[:, j], h[k] - h[j])
                 Wr[:, j] = _procrustes(M) @ Rr[j]
             elif self.aim[j] >= 0:
                 d = self.aim[j]
