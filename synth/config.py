@@ -93,6 +93,8 @@ def parse_resolution(s: str) -> tuple[int, int]:
         w, h = (int(x) for x in s.lower().split("x"))
     except ValueError:
         raise ValueError(f"--resolution {s!r}: expected WxH, e.g. 320x240") from None
+    if w <= 0 or h <= 0:
+        raise ValueError(f"--resolution {s!r}: sizes must be positive")
     return w, h
 
 

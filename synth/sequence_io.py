@@ -65,6 +65,18 @@ def _default(o):
     return str(o)
 
 
+def sequence_dirs(path: Path) -> list[Path]:
+    """A sequence dir (has motion.npz) or every OUT/sequences/<id>/ with one."""
+    path = Path(path)
+    if (path / "motion.npz").is_file():
+        return [path]
+    seqs = sorted(p for p in (path / "sequences").glob("*") if (p / "motion.npz").is_file())
+    if not seqs:
+        raise FileNotFoundError(f"{path}: neither a sequence directory (motion.npz) nor a run directory "
+                                f"with sequences/<id>/motion.npz")
+    return seqs
+
+
 def read_motion(seq_dir: Path) -> dict[str, np.ndarray]:
     path = Path(seq_dir) / "motion.npz"
     if not path.is_file():

@@ -505,7 +505,8 @@ def test_cli_errors(tmp_path, monkeypatch, capsys):
     from synth.cli import main
     assert main(["export-usd", str(tmp_path)]) == 2
     assert "neither a sequence directory" in capsys.readouterr().err
-    out = _fake_run(tmp_path, monkeypatch, n=1)
-    monkeypatch.setitem(_sys.modules, "synth.sequence_io", types.ModuleType("synth.sequence_io"))
-    assert main(["export-usd", str(out)]) == 1
-    assert "load_scene is missing" in capsys.readouterr().err
+    bad = tmp_path / "broken"
+    bad.mkdir()
+    (bad / "motion.npz").write_bytes(b"not a zip")
+    assert main(["export-usd", str(bad)]) == 1
+    assert "unreadable motion file" in capsys.readouterr().err

@@ -7,24 +7,12 @@ import warnings
 from pathlib import Path
 
 
-def sequence_dirs(path: Path) -> list[Path]:
-    """A sequence dir (has motion.npz) or every OUT/sequences/<id>/ with one."""
-    if (path / "motion.npz").is_file():
-        return [path]
-    seqs = sorted(p for p in (path / "sequences").glob("*") if (p / "motion.npz").is_file())
-    if not seqs:
-        raise FileNotFoundError(f"{path}: neither a sequence directory (motion.npz) nor a run directory "
-                                f"with sequences/<id>/motion.npz")
-    return seqs
+from synth import sequence_io  # noqa: E402
+from synth.sequence_io import sequence_dirs  # noqa: E402
 
 
 def _load_scene(seq_dir: Path):
-    try:
-        from synth.sequence_io import load_scene
-    except ImportError as exc:
-        raise RuntimeError(f"synth.sequence_io.load_scene is missing, cannot build the scene of {seq_dir} ({exc})") \
-            from exc
-    return load_scene(seq_dir)
+    return sequence_io.load_scene(seq_dir)  # looked up per call (tests substitute it)
 
 
 def add_arguments(p) -> None:

@@ -5,46 +5,8 @@ import sys
 from pathlib import Path
 
 
-def parse_resolution(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise ValueError(f"--resolution {text!r}: expected WxH, e.g. 320x240") from None
-    if w <= 0 or h <= 0:
-        raise ValueError(f"--resolution {text!r}: sizes must be positive")
-    return w, h
-
-
-def sequence_dirs(path: Path) -> list[Path]:
-    """A sequence dir (has motion.npz) or every OUT/sequences/<id>/ with one."""
-    if (path / "motion.npz").is_file():
-        return [path]
-    seqs = sorted(p for p in (path / "sequences").glob("*") if (p / "motion.npz").is_file())
-    if not seqs:
-        raise FileNotFoundError(f"{path}: neither a sequence directory (motion.npz) nor a run directory "
-                                f"with sequences/<id>/motion.npz")
-    return seqs
-
-
-def load_scene(seq_dir: Path, resolution=None, cameras=None):
-    """The lead's synth.sequence_io.load_scene, passed the resolution/cameras it accepts."""
-    import inspect
-
-    try:
-        from synth.sequence_io import load_scene as _load
-    except ImportError as exc:
-        raise RuntimeError("synth.sequence_io.load_scene is missing: cannot build a scene from motion.npz "
-                           f"({exc})") from exc
-    try:
-        params = inspect.signature(_load).parameters
-    except (TypeError, ValueError):
-        params = {}
-    kw = {}
-    if "resolution" in params and resolution:
-        kw["resolution"] = tuple(resolution)
-    if "cameras" in params and cameras:
-        kw["cameras"] = tuple(cameras)
-    return _load(seq_dir, **kw)
+from synth.config import parse_resolution  # noqa: E402
+from synth.sequence_io import load_scene, sequence_dirs  # noqa: E402
 
 
 def add_arguments(p) -> None:
