@@ -33,10 +33,13 @@ class PipelineConfig:
     quality: str = "default"  # "default": the paper's step counts; "fast": reduced (tests, previews)
     motion_opt: MotionOptConfig = field(default_factory=MotionOptConfig)
     contact_threshold: float = 0.01  # body vertex within 1 cm of the object surface counts as contact
+    grasp_candidates: int = 3  # bootstrap: candidates synthesized per sample (the first accepted one is kept)
 
     def __post_init__(self):
         if self.quality == "fast" and self.motion_opt == MotionOptConfig():
             self.motion_opt = MotionOptConfig.fast()
+        if self.quality == "fast":
+            self.grasp_candidates = 1
 
 
 @dataclass
@@ -143,18 +146,29 @@ class Pipeline:
                 raise ValueError("grasp_source='bootstrap' needs PipelineInputs.grasp_object and .phenotypes")
             cfg = SynthConfig(ik_steps=50, close_steps=40) if self.cfg.quality == "fast" else SynthConfig()
             cfg.device = str(self.bm.device)
-            poses = np.repeat(np.asarray(inp.pose, np.float32)[None], n, 0)
-            boxes = None if inp.support_box is None else np.repeat(np.asarray(inp.support_box)[None], n, 0)
+            # rejection sampling: c candidates per sample in one batch, keep an accepted one
+            c = max(1, self.cfg.grasp_candidates)
+            m = n * c
+            poses = np.repeat(np.asarray(inp.pose, np.float32)[None], m, 0)
+            boxes = None if inp.support_box is None else np.repeat(np.asarray(inp.support_box)[None], m, 0)
+            phen = np.repeat(np.asarray(inp.phenotypes[:n], np.float32), c, 0)  # sample i owns rows i*c..i*c+c-1
             rng = np.random.default_rng(seed)
-            params, cands, info = synthesize_batch(self.bm, inp.grasp_object, poses, boxes,
-                                                   np.asarray(inp.phenotypes[:n], np.float32), rng, cfg)
+            params, cands, info = synthesize_batch(self.bm, inp.grasp_object, poses, boxes, phen, rng, cfg)
             lab = grasp_labels(self.bm, params, info["geom"])
+            valid = info["valid"].cpu().numpy()
+            ok = lab["accepted"] & valid
+            # otherwise the least bad: in contact, then shallowest penetration
+            score = ok * 100.0 + lab["contact"] * 10.0 - lab["depth_cm"]
+            pick = np.array([i * c + int(np.argmax(score[i * c:(i + 1) * c])) for i in range(n)])
             t["grasp"] = 0.0
             t["grasp_opt"] = time.perf_counter() - t0
-            gi = {"accepted": lab["accepted"].tolist(), "reason": [str(r) for r in lab["reason"]],
-                  "kind": [None if c is None else c.kind for c in cands]}
-            return (params.detach(), lab["marker_contact"].astype(np.float32), lab["object_contact"].astype(np.float32),
-                    {"timings": t, "info": gi})
+            gi = {"accepted": ok[pick].tolist(), "reason": [str(lab["reason"][j]) if valid[j] else "no_candidate"
+                                                             for j in pick],
+                  "kind": [None if cands[j] is None else cands[j].kind for j in pick],
+                  "candidates": c, "accepted_candidates": int(ok.sum())}
+            sel = torch.as_tensor(pick, dtype=torch.long)
+            return (params.index(sel).detach(), lab["marker_contact"][pick].astype(np.float32),
+                    lab["object_contact"][pick].astype(np.float32), {"timings": t, "info": gi})
         raise ValueError(f"unknown grasp_source {self.cfg.grasp_source!r} (vae, bootstrap)")
 
     # ------------------------------------------------------------------ stage 2
@@ -211,7 +225,10 @@ class Pipeline:
             t_mo = time.perf_counter() - t1
             res = self._finish(world, params, markers_all[i], mc[i], oc[i], contacts_all[i])
             res.timings = {**{k: v / n for k, v in timings.items()}, "motion_opt": t_mo}
-            res.info = {"motion_opt": info, "grasp": g["info"] if isinstance(g["info"], dict) else {}}
+            gi = g["info"] if isinstance(g["info"], dict) else {}
+            res.info = {"motion_opt": info, "grasp": gi}
+            if "accepted" in gi:
+                res.quality["grasp_accepted"] = float(gi["accepted"][i])
             results.append(res)
         return results
 
