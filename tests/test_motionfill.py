@@ -121,7 +121,7 @@ def test_tiny_overfit(windows, tmp_path):
     m, c = windows
     data = {"train": {"markers": m[:2], "contact": c[:2]}, "val": None}
     cfg = TrainConfig(budgets={"traj": 60, "local": 60, "joint": 60, "cnnae": 60},
-                      max_epochs={"traj": 150, "local": 2, "joint": 1, "cnnae": 1}, batch_size=4, lr=2e-3,
+                      max_epochs={"traj": 80, "local": 1, "joint": 1, "cnnae": 1}, batch_size=4, lr=3e-3,
                       mirror=False)
     res = train(data, tmp_path, SMALL, cfg, log=lambda s: None)
     h = res["history"]

@@ -230,6 +230,13 @@ def train(data: dict, out_dir, model_cfg: MotionFillConfig | None = None, cfg: T
         model.load_state_dict(ck["model"])
         cnnae.load_state_dict(ck["cnnae"])
         state, opt_state = ck["state"], ck.get("opt")
+        # re-enter the first stage whose (possibly raised) budget / epoch cap is not used up
+        for i, s in enumerate(STAGES):
+            done = sum(1 for h in state["history"] if h["stage"] == s)
+            if s in stages and i <= state["stage_idx"] - 1 and state["elapsed"][s] < cfg.budgets[s] \
+                    and done < cfg.max_epochs[s]:
+                state["stage_idx"], state["epoch"] = i, done
+                break
         log(f"resumed from {ck_path}: stage {STAGES[min(state['stage_idx'], len(STAGES) - 1)]} epoch {state['epoch']}")
     else:
         full = prepare(train_m, train_c)
@@ -335,9 +342,10 @@ def plot_history(history: list, path) -> None:
     fig, axes = plt.subplots(1, len(stages), figsize=(4 * len(stages), 3.2), squeeze=False)
     for ax, s in zip(axes[0], stages):
         hs = [h for h in history if h["stage"] == s]
-        ax.plot([h["epoch"] for h in hs], [h["train"] for h in hs], label="train")
+        x = np.arange(1, len(hs) + 1)  # epochs of this stage in order (resumed runs continue the count)
+        ax.plot(x, [h["train"] for h in hs], label="train")
         if any("val" in h for h in hs):
-            ax.plot([h["epoch"] for h in hs], [h.get("val", np.nan) for h in hs], label="val")
+            ax.plot(x, [h.get("val", np.nan) for h in hs], label="val")
         ax.set_title(s)
         ax.set_xlabel("epoch")
         ax.set_yscale("log")
