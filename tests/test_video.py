@@ -1,7 +1,5 @@
 """Videos from rendered frames and the `synth render` / `synth video` commands."""
 import json
-import sys
-import types
 
 import numpy as np
 import pytest
@@ -32,10 +30,10 @@ def rendered_run(tmp_path_factory):
         d.mkdir(parents=True)
         (d / "motion.npz").write_bytes(b"placeholder")  # only its presence is checked here
         (d / "meta.json").write_text(json.dumps({"group": "ball/placement0"}))
-    fake = types.ModuleType("synth.sequence_io")
-    fake.load_scene = lambda seq_dir: toy_scene(num_frames=T, width=W, height=H)
+    import synth.sequence_io
+
     mp = pytest.MonkeyPatch()
-    mp.setitem(sys.modules, "synth.sequence_io", fake)
+    mp.setattr(synth.sequence_io, "load_scene", lambda seq_dir, **kw: toy_scene(num_frames=T, width=W, height=H))
     try:
         rc = main(["render", str(out), "--resolution", f"{W}x{H}", "--spp", "2", "--no-contact-view"])
     finally:

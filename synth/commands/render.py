@@ -6,7 +6,12 @@ from pathlib import Path
 
 
 from synth.config import parse_resolution  # noqa: E402
-from synth.sequence_io import load_scene, sequence_dirs  # noqa: E402
+from synth import sequence_io  # noqa: E402
+from synth.sequence_io import sequence_dirs  # noqa: E402
+
+
+def load_scene(seq_dir, **kw):
+    return sequence_io.load_scene(seq_dir, **kw)  # looked up per call (tests substitute it)
 
 
 def add_arguments(p) -> None:
