@@ -23,6 +23,10 @@ from saga.motion_opt import GraspMotionOpt, MotionOptConfig, MotionOptInputs
 from saga.objgeom import ObjectGeometry
 
 
+class GraspFailed(RuntimeError):
+    """No grasp of the sample passed the quality filter (see saga.grasp.labels)."""
+
+
 @dataclass
 class PipelineConfig:
     frames: int = 61
@@ -34,12 +38,14 @@ class PipelineConfig:
     motion_opt: MotionOptConfig = field(default_factory=MotionOptConfig)
     contact_threshold: float = 0.01  # body vertex within 1 cm of the object surface counts as contact
     grasp_candidates: int = 3  # bootstrap: candidates synthesized per sample (the first accepted one is kept)
+    require_accepted_grasp: bool = True  # a sample whose grasp fails the quality filter fails (not silently kept)
 
     def __post_init__(self):
         if self.quality == "fast" and self.motion_opt == MotionOptConfig():
             self.motion_opt = MotionOptConfig.fast()
         if self.quality == "fast":
             self.grasp_candidates = 1
+            self.require_accepted_grasp = False  # previews and tests keep what they get
 
 
 @dataclass
@@ -194,12 +200,15 @@ class Pipeline:
         raise ValueError(f"unknown motion_source {self.cfg.motion_source!r} (vae, linear)")
 
     # ------------------------------------------------------------------ all
-    def run(self, inp: PipelineInputs, n: int = 1, seed: int = 0) -> list[SampleResult]:
+    def run(self, inp: PipelineInputs, n: int = 1, seed: int = 0) -> list:
+        """-> one SampleResult per sample, or a GraspFailed in its place (the others go on)."""
         torch.manual_seed(seed)
         bm = self.bm
         timings: dict[str, float] = {}
         end, mc, oc, g = self.grasp(inp, n, seed)
         timings.update(g["timings"])
+        gi = g["info"] if isinstance(g["info"], dict) else {}
+        accepted = gi.get("accepted", [True] * n)
         t0 = time.perf_counter()
         # the start pose shares the grasp's body shape; it faces the object from the start position
         world = inp.world(bm.device)
@@ -217,6 +226,11 @@ class Pipeline:
         results = []
         opt = GraspMotionOpt(bm, self.cfg.motion_opt, self.prior)
         for i in range(n):
+            if self.cfg.require_accepted_grasp and not accepted[i]:
+                results.append(GraspFailed(f"no acceptable grasp of {inp.object_id} at this placement "
+                                           f"({gi.get('candidates', 1)} candidates; best rejected as "
+                                           f"{gi.get('reason', ['?'] * n)[i]})"))
+                continue
             t1 = time.perf_counter()
             mi = MotionOptInputs(markers=markers_all[i], marker_ids=torch.as_tensor(self.motion_markers.vertex_ids),
                                  foot_contact=contacts_all[i], start=starts[i], end=end.index(slice(i, i + 1)).detach(),
@@ -225,7 +239,6 @@ class Pipeline:
             t_mo = time.perf_counter() - t1
             res = self._finish(world, params, markers_all[i], mc[i], oc[i], contacts_all[i])
             res.timings = {**{k: v / n for k, v in timings.items()}, "motion_opt": t_mo}
-            gi = g["info"] if isinstance(g["info"], dict) else {}
             res.info = {"motion_opt": info, "grasp": gi}
             if "accepted" in gi:
                 res.quality["grasp_accepted"] = float(gi["accepted"][i])

@@ -16,6 +16,7 @@ from synth.runner import commit_sequence, sequence_id
 
 
 BODY_CLEARANCE = 0.25  # m, body radius added to the paper's start-to-object distance
+PLACEMENT_ATTEMPTS = 3  # placements drawn for a group before its samples are recorded as failed
 
 
 @functools.lru_cache(maxsize=4)
@@ -78,9 +79,6 @@ def compute_group(cfg: GenerateConfig, group: int, indices: list[int]) -> list:
     rng = group_rng(cfg.seed, group)
     oi = int(rng.integers(len(objs)))
     obj = objs[oi]
-    # The paper's 5 cm - 1.1 m is read as the gap between the standing body and the object:
-    # measured from the body's centre, an object 5 cm away would stand inside the body.
-    placement = sample_placement(rng, obj, distance_range=(BODY_CLEARANCE + 0.05, BODY_CLEARANCE + 1.1))
     pose_name = START_POSES[int(rng.integers(len(START_POSES)))]
     bm = _body(cfg.device)
     grasp_model, motion_model, prior, sources = _models(cfg.grasp_source, cfg.motion_source, cfg.device)
@@ -88,23 +86,32 @@ def compute_group(cfg: GenerateConfig, group: int, indices: list[int]) -> list:
                           motion_source=sources["motion"], start_pose=pose_name, quality=cfg.quality)
     pipe = Pipeline(bm, grasp_model, motion_model, prior, pcfg)
     sdf = None if sources["grasp"] == "bootstrap" else _sdf(obj.mesh_hash, oi, cfg.objects)
-    box = None
-    if placement.support is not None:
-        box = placement.support.world_mesh().bounds.astype(np.float32)
-    k = max(1, cfg.samples_per_placement)
-    phen = np.stack([sample_phenotype(rng) for _ in range(k)])
     gobj = _grasp_object(oi, cfg.objects, cfg.device) if sources["grasp"] == "bootstrap" else None
     if gobj is not None:
         sdf = gobj.sdf  # one grid per object
-    inp = PipelineInputs(object_id=obj.id, points=obj.points, normals=obj.normals, sdf=sdf,
-                         pose=placement.transform.astype(np.float32), height=float(placement.height), support_box=box,
-                         phenotypes=phen, grasp_object=gobj)
+    k = max(1, cfg.samples_per_placement)
+    phen = np.stack([sample_phenotype(rng) for _ in range(k)])
     t_load = time.perf_counter() - t_load
     # the whole group is one batch; its seed is the first sample's, so --only reproduces it exactly
     group_indices = list(range(group * k, group * k + k))
     seed = sample_seed(cfg.seed, group, 0)
-    torch.manual_seed(seed)
-    results = pipe.run(inp, n=len(group_indices), seed=seed)
+    from saga.pipeline import GraspFailed
+
+    for attempt in range(PLACEMENT_ATTEMPTS):
+        # The paper's 5 cm - 1.1 m is read as the gap between the standing body and the object:
+        # measured from the body's centre, an object 5 cm away would stand inside the body.
+        placement = sample_placement(rng, obj, distance_range=(BODY_CLEARANCE + 0.05, BODY_CLEARANCE + 1.1))
+        box = None
+        if placement.support is not None:
+            box = placement.support.world_mesh().bounds.astype(np.float32)
+        inp = PipelineInputs(object_id=obj.id, points=obj.points, normals=obj.normals, sdf=sdf,
+                             pose=placement.transform.astype(np.float32), height=float(placement.height),
+                             support_box=box, phenotypes=phen, grasp_object=gobj)
+        torch.manual_seed(seed)
+        results = pipe.run(inp, n=len(group_indices), seed=seed)
+        # a placement where no sample can be grasped is redrawn (same generator: deterministic)
+        if not all(isinstance(r, GraspFailed) for r in results):
+            break
     out = Path(cfg.out)
     records = []
     W, H = parse_resolution(cfg.resolution)
@@ -112,13 +119,17 @@ def compute_group(cfg: GenerateConfig, group: int, indices: list[int]) -> list:
     for i, res in zip(group_indices, results):
         if i not in indices:
             continue
+        if isinstance(res, Exception):  # e.g. GraspFailed: recorded as failed, the group goes on
+            res.traceback = f"{type(res).__name__}: {res}\n"
+            records.append(res)
+            continue
         seq_id = sequence_id(i)
         try:
             t0 = time.perf_counter()
             meta = {
                 "id": seq_id, "index": i, "group": f"g{group:05d}", "seed": int(cfg.seed), "sample_seed": seed,
                 "sample": i - group * k, "object": obj.id, "object_source": obj.source, "placement": placement.to_json(),
-                "start_pose": pose_name, "models": sources, "quality": res.quality, "timings": res.timings,
+                "start_pose": pose_name, "models": sources, "placement_attempt": attempt, "quality": res.quality, "timings": res.timings,
                 "bone_labels": list(bm.bone_labels), "bone_parents": list(bm.bone_parents),
                 "marker_names": list(pipe.grasp_markers.names), "resolution": [W, H],
                 "first_person_preset": "hololens2",

@@ -47,7 +47,7 @@ def resolve_sources(grasp: str, motion: str, device: str = "cpu"):
         try:
             gm = _load_grasp(device)
             sources["grasp"] = "vae"
-        except (ImportError, FileNotFoundError, ValueError, AttributeError) as e:
+        except Exception as e:  # noqa: BLE001 - auto falls back, and says why
             if grasp == "vae":
                 raise
             print(f"synth: WholeGrasp-VAE unavailable ({e}); using the bootstrap grasp synthesizer", file=sys.stderr)
@@ -58,7 +58,7 @@ def resolve_sources(grasp: str, motion: str, device: str = "cpu"):
         try:
             mm = _load_motion(device)
             sources["motion"] = "vae"
-        except (ImportError, FileNotFoundError, ValueError, AttributeError) as e:
+        except Exception as e:  # noqa: BLE001 - auto falls back, and says why
             if motion == "vae":
                 raise
             print(f"synth: MotionFill-VAE unavailable ({e}); using linear infilling", file=sys.stderr)
