@@ -132,7 +132,7 @@ def compute_group(cfg: GenerateConfig, group: int, indices: list[int]) -> list:
                 "start_pose": pose_name, "models": sources, "placement_attempt": attempt, "quality": res.quality, "timings": res.timings,
                 "bone_labels": list(bm.bone_labels), "bone_parents": list(bm.bone_parents),
                 "marker_names": list(pipe.grasp_markers.names), "resolution": [W, H],
-                "first_person_preset": "hololens2",
+                "first_person_preset": "aria", "first_person_pitch_deg": 25.0,
             }
             phen = torch.as_tensor(res.params["phenotype"][:1])
             with torch.no_grad():

@@ -19,6 +19,8 @@ from typing import Optional
 import numpy as np
 
 MOTION_FORMAT_VERSION = 1
+FIRST_PERSON_PRESET = "aria"  # 110 deg: shows the hands and the object (hololens2: 66 deg)
+FIRST_PERSON_PITCH_DEG = 25.0  # camera axis below the head's gaze direction
 
 
 def write_sequence(seq_dir: Path, res, obj, placement, vsets: dict, faces: np.ndarray, fps: float, meta: dict) -> None:
@@ -124,7 +126,10 @@ def load_scene(seq_dir: Path, resolution: Optional[tuple[int, int]] = None, came
     labels = meta.get("bone_labels")
     if "first" in cameras and labels:
         pos, fwd, up = anny_head_frames(m["bone_poses"], labels)
-        cams.append(first_person_camera(pos, fwd, up, preset=meta.get("first_person_preset", "hololens2"),
+        # head-mounted cameras look below the gaze to see the hands: pitch the view down
+        p = np.radians(float(meta.get("first_person_pitch_deg", FIRST_PERSON_PITCH_DEG)))
+        fwd, up = fwd * np.cos(p) - up * np.sin(p), up * np.cos(p) + fwd * np.sin(p)
+        cams.append(first_person_camera(pos, fwd, up, preset=meta.get("first_person_preset", FIRST_PERSON_PRESET),
                                         width=W, height=H, name="first"))
     if "third" in cameras:
         rng = np.random.default_rng(int(meta.get("seed", 0)) + 7)
