@@ -52,9 +52,19 @@ def main():
             out = bm(q, full=True) if full else bm(q, vertex_ids=ids)
             out.vertices.square().sum().backward()
 
+        shape = bm.shape(p.phenotype[:1])
+        pose_only = ["transl", "global_orient", "body_pose", "left_hand", "right_hand", "eyes"]
+
+        def fb_fixed(full):  # phenotype fixed: rest bones and rest rows precomputed once
+            q = p.detach().requires_grad_(pose_only)
+            out = bm(q, full=True, shape=shape) if full else bm(q, vertex_ids=ids, shape=shape)
+            out.vertices.square().sum().backward()
+
         r = [bench(lambda: fwd(True), reps), bench(lambda: fwd(False), reps),
              bench(lambda: fb(True), reps), bench(lambda: fb(False), reps)]
-        print(f"{B:>5} {'':>8} {r[0]*1e3:12.1f} {r[1]*1e3:11.1f} {r[2]*1e3:12.1f} {r[3]*1e3:11.1f} {r[2]/r[3]:11.1f}x")
+        print(f"{B:>5} {'all':>8} {r[0]*1e3:12.1f} {r[1]*1e3:11.1f} {r[2]*1e3:12.1f} {r[3]*1e3:11.1f} {r[2]/r[3]:11.1f}x")
+        f = [bench(lambda: fb_fixed(True), reps), bench(lambda: fb_fixed(False), reps)]
+        print(f"{B:>5} {'fixshape':>8} {'':>12} {'':>11} {f[0]*1e3:12.1f} {f[1]*1e3:11.1f} {f[0]/f[1]:11.1f}x")
 
 
 if __name__ == "__main__":
