@@ -39,30 +39,21 @@ def _load_prior():
         return None
 
 
+def _pick(requested: str, load, name: str, fallback: str, fallback_text: str, device: str):
+    """(model | None, source): the learned model for 'vae'/'auto', the stand-in `fallback` otherwise."""
+    if requested not in ("auto", "vae"):
+        return None, requested
+    try:
+        return load(device), "vae"
+    except Exception as e:  # noqa: BLE001 - auto falls back, and says why
+        if requested == "vae":
+            raise
+        print(f"synth: {name} unavailable ({e}); using {fallback_text}", file=sys.stderr)
+        return None, fallback
+
+
 def resolve_sources(grasp: str, motion: str, device: str = "cpu"):
     """-> (grasp_model | None, motion_model | None, pose_prior | None, {'grasp': ..., 'motion': ...})."""
-    gm = mm = None
-    sources = {}
-    if grasp in ("auto", "vae"):
-        try:
-            gm = _load_grasp(device)
-            sources["grasp"] = "vae"
-        except Exception as e:  # noqa: BLE001 - auto falls back, and says why
-            if grasp == "vae":
-                raise
-            print(f"synth: WholeGrasp-VAE unavailable ({e}); using the bootstrap grasp synthesizer", file=sys.stderr)
-            sources["grasp"] = "bootstrap"
-    else:
-        sources["grasp"] = grasp
-    if motion in ("auto", "vae"):
-        try:
-            mm = _load_motion(device)
-            sources["motion"] = "vae"
-        except Exception as e:  # noqa: BLE001 - auto falls back, and says why
-            if motion == "vae":
-                raise
-            print(f"synth: MotionFill-VAE unavailable ({e}); using linear infilling", file=sys.stderr)
-            sources["motion"] = "linear"
-    else:
-        sources["motion"] = motion
-    return gm, mm, _load_prior(), sources
+    gm, gs = _pick(grasp, _load_grasp, "WholeGrasp-VAE", "bootstrap", "the bootstrap grasp synthesizer", device)
+    mm, ms = _pick(motion, _load_motion, "MotionFill-VAE", "linear", "linear infilling", device)
+    return gm, mm, _load_prior(), {"grasp": gs, "motion": ms}
