@@ -119,6 +119,28 @@ def _default_color(object_id: str) -> tuple[float, float, float]:
     return tuple(float(0.25 + 0.6 * b / 255.0) for b in h[:3])
 
 
+def _embedded_texture(mesh: trimesh.Trimesh, path: Path) -> Optional[str]:
+    """A texture image embedded in the file (glTF/GLB) written once to the cache, as a path.
+
+    Cache: $SAGA_CACHE/textures or ~/.cache/saga/textures, keyed by the file's content hash
+    (the user's object folder is never written to)."""
+    mat = getattr(getattr(mesh, "visual", None), "material", None)
+    img = getattr(mat, "baseColorTexture", None) or getattr(mat, "image", None)
+    if img is None or getattr(mesh.visual, "uv", None) is None:
+        return None
+    import os
+
+    root = Path(os.environ.get("SAGA_CACHE", Path.home() / ".cache" / "saga")) / "textures"
+    digest = hashlib.sha1(path.read_bytes()).hexdigest()[:16]
+    out = root / f"{path.stem}-{digest}.png"
+    if not out.exists():
+        root.mkdir(parents=True, exist_ok=True)
+        tmp = out.with_suffix(".tmp.png")
+        img.save(tmp)
+        tmp.replace(out)
+    return str(out)
+
+
 def _read_mesh(path: Path) -> trimesh.Trimesh:
     try:
         with _warnings.catch_warnings():
@@ -252,7 +274,7 @@ def load_object(path: Union[str, Path], seed: int = 0, n_points: int = 2048, obj
     if path.stat().st_size == 0:
         raise ObjectError(path, "empty file")
     mesh = _read_mesh(path)
-    texture = _mtl_texture(path) if path.suffix.lower() == ".obj" else None
+    texture = _mtl_texture(path) if path.suffix.lower() == ".obj" else _embedded_texture(mesh, path)
     return object_from_mesh(mesh, object_id or path.stem, str(path), seed, n_points, texture=texture, units=units)
 
 

@@ -321,3 +321,24 @@ def test_synth_objects_cli(tmp_path, capsys):
     assert main(["objects", str(tmp_path)]) == 1
     assert main(["objects", str(tmp_path / "missing")]) == 1
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_glb_embedded_texture_is_kept(tmp_path, monkeypatch):
+    import numpy as np
+    import trimesh
+    from PIL import Image
+
+    from scenes.objects import load_object
+
+    monkeypatch.setenv("SAGA_CACHE", str(tmp_path / "cache"))
+    box = trimesh.creation.box(extents=(0.1, 0.08, 0.06))
+    uv = np.random.default_rng(0).random((len(box.vertices), 2))
+    img = Image.fromarray((np.random.default_rng(1).random((8, 8, 3)) * 255).astype(np.uint8))
+    box.visual = trimesh.visual.TextureVisuals(uv=uv, image=img)
+    path = tmp_path / "textured_box.glb"
+    box.export(path)
+    obj = load_object(path)
+    assert obj.texture is not None and Path(obj.texture).is_file()
+    assert Image.open(obj.texture).size == (8, 8)
+    assert obj.uvs is not None and len(obj.uvs) == len(obj.visual_vertices)
+    assert str(tmp_path / "cache") in obj.texture  # nothing written beside the user's file
