@@ -23,8 +23,12 @@ $(STAMP): $(VPY) pyproject.toml
 install: $(STAMP)
 
 demo: install
-	$(VENV)/bin/synth generate --objects builtin --count $(DEMO_COUNT) --out $(DEMO_OUT) --resume
-	@echo "Results are in $(DEMO_OUT) (report: $(DEMO_OUT)/report.html)"
+	@# a sequence whose grasp fails is recorded in the manifest; the demo still reports what it made
+	$(VENV)/bin/synth generate --objects builtin --count $(DEMO_COUNT) --out $(DEMO_OUT) --resume \
+	  || echo "some sequences failed: see $(DEMO_OUT)/manifest.jsonl and $(DEMO_OUT)/errors/"
+	$(VENV)/bin/synth eval $(DEMO_OUT) --quiet
+	$(VENV)/bin/synth report $(DEMO_OUT) --quiet
+	@echo "Results are in $(DEMO_OUT): sequences/<id>/ (motion.npz, scene.usdc, rgb/, videos/), report.html"
 
 test: install
 	$(VPY) -m pytest -q tests
