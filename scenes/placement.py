@@ -21,6 +21,8 @@ from typing import Optional, Sequence
 import numpy as np
 import trimesh
 
+FLAT_HEIGHT = 0.05  # m: objects lower than this get a pedestal narrower than their footprint
+
 PHENOTYPE_NAMES = ("gender", "age", "muscle", "weight", "height", "proportions")
 # Adult ranges in Anny's [0, 1] phenotype space. Age anchors are linspace(-1/3, 1, 5) over
 # (newborn, baby, child, young, old): child = 1/3, young (~25 y) = 2/3, old (~90 y) = 1,
@@ -144,7 +146,11 @@ def sample_placement(
     near = False
     if support is not None:
         world_xy = np.asarray(obj.vertices, dtype=np.float64)[:, :2] @ T[:2, :2].T + position[:2]
-        sup = make_support(world_xy, height - obj.height_offset - support_gap, kind=support)
+        # flat objects (plates, lids) stand on a narrower pedestal so their rim overhangs and can be
+        # pinched from below, as one picks a plate up from a table edge
+        flat = float(np.ptp(np.asarray(obj.vertices)[:, 2])) < FLAT_HEIGHT
+        margin = -0.25 * float(np.ptp(world_xy, axis=0).min()) if flat else 0.02
+        sup = make_support(world_xy, height - obj.height_offset - support_gap, kind=support, margin=margin)
         lo = sup.mesh.bounds[0, :2] + sup.transform[:2, 3]
         hi = sup.mesh.bounds[1, :2] + sup.transform[:2, 3]
         gap = np.maximum(np.maximum(lo - start, start - hi), 0.0)  # distance from start to the footprint box

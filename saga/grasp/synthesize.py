@@ -52,7 +52,7 @@ class SynthConfig:
     close_steps: int = 140
     close_lr: float = 0.015
     max_thickness: float = 0.09  # m, widest span for a right hand
-    min_thickness: float = 0.006
+    min_thickness: float = 0.003  # m: a plate or lid rim (4-6 mm) is still pinchable
     precision_below: float = 0.03  # m, thinner parts get precision grasps
     patience: int = 80
     device: str = "cpu"
@@ -177,14 +177,20 @@ class Candidate:
 
 
 def sample_candidate(gobj: GraspObject, pose: np.ndarray, support_top: Optional[float], rng, cfg: SynthConfig,
-                     frames, tries: int = 200) -> Optional[Candidate]:
-    """One grasp candidate for the object at `pose` (4, 4), or None if none passes the checks."""
+                     frames, tries: int = 200, support_box: Optional[np.ndarray] = None) -> Optional[Candidate]:
+    """One grasp candidate for the object at `pose` (4, 4), or None if none passes the checks.
+
+    support_box (2, 3) world AABB: points that overhang it by 1 cm are reachable from below too."""
     R, t = pose[:3, :3], pose[:3, 3]
     w = gobj.thickness
     ok = (w >= cfg.min_thickness) & (w <= cfg.max_thickness)
     if support_top is not None:
-        wz = (gobj.points @ R.T + t)[:, 2]
-        ok &= wz > support_top + 0.02  # the fingers cannot get under the object
+        wp = gobj.points @ R.T + t
+        reach = wp[:, 2] > support_top + 0.02  # the fingers cannot get under the object...
+        if support_box is not None:  # ...except where it overhangs the support (a plate's rim)
+            lo, hi = np.asarray(support_box)[0, :2] - 0.01, np.asarray(support_box)[1, :2] + 0.01
+            reach |= ((wp[:, :2] < lo) | (wp[:, :2] > hi)).any(1)
+        ok &= reach
     if not ok.any():
         return None
     prob = np.where(ok, np.exp(-np.minimum(w, 1.0) / 0.04), 0.0)
@@ -261,7 +267,8 @@ def synthesize_batch(bm: BodyModel, gobj: GraspObject, poses: np.ndarray, suppor
     cands = []
     for b in range(B):
         top = None if support_boxes is None else float(support_boxes[b, 1, 2])
-        cands.append(sample_candidate(gobj, poses[b], top, rng, cfg, frames))
+        box = None if support_boxes is None else support_boxes[b]
+        cands.append(sample_candidate(gobj, poses[b], top, rng, cfg, frames, support_box=box))
     valid = torch.tensor([c is not None for c in cands], device=dev)
     geom = ObjectGeometry.from_object(gobj.points, gobj.normals, gobj.sdf, poses, support_boxes, device=dev)
 
