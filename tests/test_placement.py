@@ -129,3 +129,18 @@ def test_phenotype_sampler():
     # adults only: Anny age anchors linspace(-1/3, 1, 5) put "young" at 2/3, "child" at 1/3
     assert P[:, 1].min() > 0.6
     np.testing.assert_array_equal(sample_phenotype(np.random.default_rng(5)), sample_phenotype(np.random.default_rng(5)))
+
+
+def test_flat_objects_overhang_their_pedestal():
+    import numpy as np
+
+    from scenes.objects import load_builtin
+    from scenes.placement import sample_placement
+
+    plate = load_builtin(ids=["plate"])[0]
+    pl = sample_placement(np.random.default_rng(0), plate)
+    sup = pl.support.world_mesh().bounds
+    obj_xy = plate.vertices[:, :2] @ pl.transform[:2, :2].T + pl.transform[:2, 3]
+    # the rim reaches beyond the pedestal on every side, so fingers fit under it
+    assert (obj_xy.min(0) < sup[0, :2] - 0.02).all() and (obj_xy.max(0) > sup[1, :2] + 0.02).all()
+    assert abs(sup[1, 2] - (pl.height - plate.height_offset)) < 0.01  # still right under the object
