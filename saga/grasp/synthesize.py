@@ -221,8 +221,7 @@ def sample_candidate(gobj: GraspObject, pose: np.ndarray, support_top: Optional[
         if not (0.35 < tw[2] < 1.65):
             continue
         # stance: the body stands behind the forearm (along -fingers), facing the hand
-        back = -(Rw @ np.array([0.0, 1.0, 0.0])) if False else -g
-        hx = back[:2] * 0 + (-(g[:2] + 0.6 * a[:2]))
+        hx = -(g[:2] + 0.6 * a[:2])
         if np.linalg.norm(hx) < 0.2:
             ang = rng.uniform(0, 2 * np.pi)
             hx = np.array([np.cos(ang), np.sin(ang)])
