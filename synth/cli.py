@@ -27,14 +27,19 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-def _load(name: str):
-    module_name = COMMANDS[name][0]
+def import_optional(module_name: str):
+    """The module, or None when that module itself does not exist (a feature not built yet);
+    errors inside an existing module still raise."""
     try:
         return importlib.import_module(module_name)
     except ModuleNotFoundError as exc:
         if exc.name == module_name:
             return None
         raise
+
+
+def _load(name: str):
+    return import_optional(COMMANDS[name][0])
 
 
 def build_parser() -> argparse.ArgumentParser:

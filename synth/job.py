@@ -145,12 +145,7 @@ def compute_group(cfg: GenerateConfig, group: int, indices: list[int]) -> list:
             def write(tmp: Path, res=res, meta=meta, extra=extra):
                 from synth.sequence_io import write_sequence
 
-                write_sequence(tmp, res, obj, placement, pipe.vsets_np, bm.faces.cpu().numpy(), cfg.fps, meta)
-                # the rig for USD export
-                with np.load(tmp / "motion.npz") as z:
-                    arrays = {kk: z[kk] for kk in z.files}
-                arrays.update(extra)
-                np.savez_compressed(tmp / "motion.npz", **arrays)
+                write_sequence(tmp, res, obj, placement, pipe.vsets_np, bm.faces.cpu().numpy(), cfg.fps, meta, extra)
                 post_process(cfg, tmp, res.timings)
 
             res.timings["load"] = t_load / max(1, len(indices))

@@ -23,7 +23,9 @@ FIRST_PERSON_PRESET = "aria"  # 110 deg: shows the hands and the object (hololen
 FIRST_PERSON_PITCH_DEG = 25.0  # camera axis below the head's gaze direction
 
 
-def write_sequence(seq_dir: Path, res, obj, placement, vsets: dict, faces: np.ndarray, fps: float, meta: dict) -> None:
+def write_sequence(seq_dir: Path, res, obj, placement, vsets: dict, faces: np.ndarray, fps: float, meta: dict,
+                   extra: Optional[dict] = None) -> None:
+    """extra: more arrays for motion.npz (the skinning rig for USD: bind_points, bind_world, skin_*)."""
     from scipy.spatial import cKDTree
 
     T = res.vertices.shape[0]
@@ -54,6 +56,7 @@ def write_sequence(seq_dir: Path, res, obj, placement, vsets: dict, faces: np.nd
         sm = placement.support.world_mesh()
         arrays["support_vertices"] = np.asarray(sm.vertices, np.float32)
         arrays["support_faces"] = np.asarray(sm.faces, np.int32)
+    arrays.update(extra or {})
     np.savez_compressed(seq_dir / "motion.npz", **arrays)
     meta = {**meta, "num_frames": int(T), "fps": float(fps), "format_version": MOTION_FORMAT_VERSION}
     (seq_dir / "meta.json").write_text(json.dumps(meta, indent=2, sort_keys=True, default=_default))

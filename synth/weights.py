@@ -6,24 +6,17 @@ first, so a missing, truncated or corrupt file fails with an error naming it.
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import tempfile
 from pathlib import Path
 from typing import Optional
 
+from saga.checksum import sha256_file
+
 
 class WeightsError(RuntimeError):
     """A weights file is missing, corrupt or not what its checksum record says."""
-
-
-def sha256_file(path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def shipped_weights_path(name: str = "wholegrasp") -> Path:

@@ -7,7 +7,6 @@ Pipeline entry points:
 """
 from __future__ import annotations
 
-import hashlib
 import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -16,6 +15,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from saga.checksum import sha256_file
 from saga.motion import representation as rep
 from saga.motion.localfill import LocalMotionFill
 from saga.motion.trajfill import TrajFill
@@ -181,14 +181,6 @@ class MotionFill(nn.Module):
         except RuntimeError as e:
             raise ValueError(f"{path}: weights do not fit the stored config ({e})") from e
         return model.to(device).eval()
-
-
-def sha256_file(path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def shipped_weights_path() -> Path:

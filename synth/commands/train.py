@@ -6,22 +6,14 @@ imported only when chosen, so a missing one does not break the other.
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
+
+from synth.cli import import_optional
 
 TRAINERS = {
     "grasp": ("synth.train_grasp", "train WholeGrasp-VAE (or --model single|grabnet) on grasp shards"),
     "motion": ("synth.train_motion", "train MotionFill-VAE on mocap clips"),
 }
-
-
-def _load(module_name: str):
-    try:
-        return importlib.import_module(module_name)
-    except ModuleNotFoundError as exc:
-        if exc.name == module_name:
-            return None
-        raise
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -33,7 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     for name, (mod_name, help_text) in TRAINERS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
         if name == chosen:  # import only the trainer asked for
-            mod = _load(mod_name)
+            mod = import_optional(mod_name)
             if mod is not None:
                 mod.add_arguments(p)
             else:
@@ -45,7 +37,7 @@ def run(args) -> int:
     if target is None:
         print("synth train: choose a model: grasp or motion (see synth train --help)", file=sys.stderr)
         return 2
-    mod = _load(TRAINERS[target][0])
+    mod = import_optional(TRAINERS[target][0])
     if mod is None:
         print(f"synth train {target}: not built yet ({TRAINERS[target][0]} has not landed)", file=sys.stderr)
         return 3
