@@ -65,6 +65,20 @@ def object_labels_to_vertices(obj: SceneObject, labels: dict, vertices: np.ndarr
     return out
 
 
+def default_lights(center_xy: Sequence[float], cameras: Sequence[Camera] = ()) -> list[Light]:
+    """A 2 m square area light facing down plus a dim constant environment.
+
+    The emitter is one-sided: a camera above it sees its unlit back as a black patch, so it
+    rises above the highest camera (at least 3 m) and brightens with the squared height to
+    light the scene as it would from 3 m.
+    """
+    eye_z = [float(np.linalg.inv(c.world_to_cam)[:, 2, 3].max()) for c in cameras]
+    z = max([3.0] + [e + 0.5 for e in eye_z])
+    L = np.eye(4)
+    L[:3, 3] = [center_xy[0], center_xy[1], z]
+    return [Light(kind="area", intensity=8.0 * (z / 3.0) ** 2, to_world=L, size=2.0), Light(kind="env", intensity=0.4)]
+
+
 def build_scene(
     body_vertices: np.ndarray,
     body_faces: np.ndarray,
@@ -89,7 +103,7 @@ def build_scene(
     canonical frame -> world (the object track is rigid); body_labels name -> (V,) or (T, V)
     (e.g. "contact"); object_labels on obj.points (N,) or obj.vertices, carried to the render
     mesh; body_vertex_segments (V,) SEGMENT_IDS values (hands); keypoints name -> ((T, K, 3), names).
-    Lights default to a 2 m area light 3 m above the object plus a dim constant environment.
+    Lights default to default_lights (an area light above the cameras plus a dim environment).
     """
     bv = np.asarray(body_vertices, dtype=np.float32)
     if bv.ndim != 3 or bv.shape[2] != 3:
@@ -129,9 +143,7 @@ def build_scene(
         skeleton=skeleton))
 
     if lights is None:
-        L = np.eye(4)
-        L[:3, 3] = [mid_xy[0], mid_xy[1], 3.0]  # unit square facing -z, above body and object
-        lights = [Light(kind="area", intensity=8.0, to_world=L, size=2.0), Light(kind="env", intensity=0.4)]
+        lights = default_lights(mid_xy, cameras)
 
     meta = {"object_id": obj.id, "object_source": obj.source, "object_mesh_hash": obj.mesh_hash,
             "object_units": obj.units, "object_watertight": obj.watertight, "fps": float(fps), "num_frames": T}
@@ -148,4 +160,4 @@ def build_scene(
     return scene
 
 
-__all__ = ["build_scene", "ground_plane", "object_labels_to_vertices", "SKIN_TONE", "SEGMENT_IDS"]
+__all__ = ["build_scene", "default_lights", "ground_plane", "object_labels_to_vertices", "SKIN_TONE", "SEGMENT_IDS"]

@@ -152,3 +152,18 @@ def test_ground_plane_helper():
     np.testing.assert_allclose(v.min(0), [-1, 0, 0])
     np.testing.assert_allclose(v.max(0), [3, 4, 0])
     assert f.shape == (2, 3) and uv.shape == (4, 2)
+
+
+def test_default_area_light_above_every_camera():
+    """A camera above the one-sided area light saw its unlit back as a black patch."""
+    from scenes.build import default_lights
+    from scenes.cameras import look_at
+
+    low = third_person_camera(np.random.default_rng(0), np.zeros((T, 4, 3)), 64, 48)
+    high = type(low)(name="high", width=64, height=48, K=low.K,
+                     world_to_cam=np.tile(look_at([5.0, 0.0, 4.2], [0.0, 0.0, 0.8]), (T, 1, 1)))
+    area = [li for li in default_lights((0.0, 0.0), [low, high]) if li.kind == "area"][0]
+    assert area.to_world[2, 3] >= 4.2 + 0.5
+    assert area.intensity > 8.0  # brighter from higher up
+    base = [li for li in default_lights((0.0, 0.0)) if li.kind == "area"][0]
+    assert base.to_world[2, 3] == 3.0 and base.intensity == 8.0
