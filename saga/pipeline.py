@@ -24,11 +24,12 @@ from saga.objgeom import ObjectGeometry
 
 
 def _pick_candidates(lab: dict, valid: np.ndarray, n: int, c: int) -> tuple[np.ndarray, dict]:
-    """Sample i owns candidate rows i*c..i*c+c-1: keep an accepted one, else the least bad (in
-    contact, then the shallowest penetration). lab: saga.grasp.labels.grasp_labels of all rows.
+    """Sample i owns candidate rows i*c..i*c+c-1: keep the accepted one with the least
+    interpenetration (depth cm + volume cm^3), else the least bad (in contact, then the least
+    interpenetration). lab: saga.grasp.labels.grasp_labels of all rows.
     -> (picked row per sample (n,), info with accepted / reason per sample)."""
     ok = lab["accepted"] & valid
-    score = ok * 100.0 + lab["contact"] * 10.0 - lab["depth_cm"]
+    score = ok * 100.0 + lab["contact"] * 10.0 - lab["depth_cm"] - lab["volume_cm3"]
     pick = np.array([i * c + int(np.argmax(score[i * c:(i + 1) * c])) for i in range(n)])
     info = {"accepted": ok[pick].tolist(),
             "reason": [str(lab["reason"][j]) if valid[j] else "no_candidate" for j in pick],
@@ -50,7 +51,9 @@ class PipelineConfig:
     quality: str = "default"  # "default": the paper's step counts; "fast": reduced (tests, previews)
     motion_opt: MotionOptConfig = field(default_factory=MotionOptConfig)
     contact_threshold: float = 0.01  # body vertex within 1 cm of the object surface counts as contact
-    grasp_candidates: int = 3  # candidates (VAE samples or bootstrap syntheses) per sample; an accepted one is kept
+    # candidates (VAE samples or bootstrap syntheses) per sample, optimized in one batch; the
+    # accepted one with the least interpenetration is kept (a bootstrap batch of 6 takes ~10 s)
+    grasp_candidates: int = 6
     require_accepted_grasp: bool = True  # a sample whose grasp fails the quality filter fails (not silently kept)
 
     def __post_init__(self):

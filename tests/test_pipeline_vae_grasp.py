@@ -12,17 +12,20 @@ from scenes.objects import load_objects
 from scenes.placement import sample_placement
 
 
-def test_pick_candidates_prefers_accepted_then_contact_then_shallow():
-    lab = {"accepted": np.array([False, True, False, False, False, False]),
-           "contact": np.array([True, True, False, True, True, False]),
-           "depth_cm": np.array([0.1, 0.4, 0.0, 0.3, 0.2, 0.0]),
-           "reason": np.array(["weak_grasp", "", "no_contact", "weak_grasp", "penetration_depth", "no_contact"])}
-    valid = np.array([True, True, True, True, True, True])
-    pick, info = _pick_candidates(lab, valid, n=2, c=3)
-    # sample 0: the accepted row 1; sample 1: no accepted row, in contact and shallowest -> row 4
-    assert pick.tolist() == [1, 4]
-    assert info["accepted"] == [True, False] and info["reason"] == ["", "penetration_depth"]
-    assert info["candidates"] == 3 and info["accepted_candidates"] == 1
+def test_pick_candidates_prefers_accepted_then_contact_then_least_interpenetration():
+    lab = {"accepted": np.array([False, True, False, False, False, False, True, True, True]),
+           "contact": np.array([True, True, False, True, True, False, True, True, True]),
+           "depth_cm": np.array([0.1, 0.4, 0.0, 0.3, 0.2, 0.0, 0.1, 0.2, 0.3]),
+           "volume_cm3": np.array([0.0, 0.5, 0.0, 0.2, 0.1, 0.0, 1.4, 0.1, 0.6]),
+           "reason": np.array(["weak_grasp", "", "no_contact", "weak_grasp", "penetration_depth", "no_contact",
+                               "", "", ""])}
+    valid = np.ones(9, bool)
+    pick, info = _pick_candidates(lab, valid, n=3, c=3)
+    # 0: the accepted row 1; 1: none accepted, in contact and least interpenetration -> row 4;
+    # 2: all accepted, the shallow but voluminous row 6 loses to row 7 (0.2 cm + 0.1 cm3)
+    assert pick.tolist() == [1, 4, 7]
+    assert info["accepted"] == [True, False, True] and info["reason"] == ["", "penetration_depth", ""]
+    assert info["candidates"] == 3 and info["accepted_candidates"] == 4
 
 
 @pytest.mark.parametrize("c", [2])

@@ -92,7 +92,9 @@ def prepare_object(obj, device="cpu") -> GraspObject:
             d = np.einsum("ij,ij->i", locs - origins[ray_idx], -nrm[ray_idx])
             ok = d > 2e-3
             np.minimum.at(thick, ray_idx[ok], d[ok])
-    sdf = SDFGrid.from_mesh(obj.vertices, obj.faces, resolution=0.003, max_cells=96, device=device)
+    # the 2 mm default grid (cached by mesh hash, shared with the pipeline): a 96-cell grid was
+    # 3.8 mm on a plate, coarser than its 4 mm rim, and let fingers through undetected
+    sdf = SDFGrid.from_mesh(obj.vertices, obj.faces, device=device)
     return GraspObject(obj.id, np.asarray(obj.vertices, np.float32), np.asarray(obj.faces), pts.astype(np.float32),
                        nrm.astype(np.float32), thick.astype(np.float32), sdf, float(obj.height_offset))
 
