@@ -1,7 +1,14 @@
-"""BodyModel forward and forward+backward: full mesh vs the marker+hand+feet subset.
+"""BodyModel forward+backward: full mesh vs vertex subsets (issue 2's 3x target at batch 64).
 
-    .venv/bin/python benchmarks/bench_body.py
+    .venv/bin/python benchmarks/bench_body.py [--reps 7]
+
+Subsets: the fixed 143 markers + both hands + both feet (the first benchmark's choice), and the
+rows the two optimizers really evaluate per step (GraspPose-Opt's Evaluator groups; GraspMotion-
+Opt's subsampled hands and feet plus the 79 motion markers). Full and subset runs alternate and
+the median is reported, so a busy machine slows both alike.
 """
+import argparse
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -13,8 +20,11 @@ from _machine import machine_info  # noqa: E402
 
 from saga.body import BodyModel, BodyParams  # noqa: E402
 
+POSE_ONLY = ["transl", "global_orient", "body_pose", "left_hand", "right_hand", "eyes"]
+
 
 def subset_ids(bm: BodyModel) -> torch.Tensor:
+    """143 grasp markers + both hands + both feet (5,437 rows)."""
     from saga.body.markers import load_marker_set, load_vertex_sets
 
     vs = load_vertex_sets()
@@ -24,47 +34,71 @@ def subset_ids(bm: BodyModel) -> torch.Tensor:
     return torch.unique(torch.cat(parts).long())
 
 
-def bench(fn, reps):
-    fn()
-    t = time.perf_counter()
+def grasp_opt_ids() -> torch.Tensor:
+    """GraspPose-Opt's per-step rows: markers, right hand, soles, body collision samples."""
+    from saga.grasp.parts import grasp_parts
+
+    p = grasp_parts("cpu")
+    return torch.cat([p.markers, p.rhand, p.soles, p.body]).long()
+
+
+def motion_opt_ids(stride: int = 3) -> torch.Tensor:
+    """GraspMotion-Opt's stage-2 rows: every 3rd hand and toe vertex, heels, 79 motion markers."""
+    from saga.body.markers import load_marker_set, load_vertex_sets
+
+    vs = load_vertex_sets()
+    parts = [torch.as_tensor(vs[k])[::stride] for k in ("right_hand", "left_hand")]
+    parts += [torch.as_tensor(vs["left_heel"]), torch.as_tensor(vs["left_toe"])[::stride],
+              torch.as_tensor(vs["right_heel"]), torch.as_tensor(vs["right_toe"])[::stride]]
+    parts.append(torch.as_tensor(load_marker_set("motion79").vertex_ids))
+    return torch.cat(parts).long()
+
+
+def paired(fa, fb, reps):
+    """Median seconds of fa and fb, run alternately after one warm-up each."""
+    fa(), fb()
+    ta, tb = [], []
     for _ in range(reps):
-        fn()
-    return (time.perf_counter() - t) / reps
+        for f, out in ((fa, ta), (fb, tb)):
+            t = time.perf_counter()
+            f()
+            out.append(time.perf_counter() - t)
+    return statistics.median(ta), statistics.median(tb)
 
 
 def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--reps", type=int, default=7)
+    args = ap.parse_args()
     bm = BodyModel()
-    ids = subset_ids(bm)
+    subsets = {"markers+hands+feet": subset_ids(bm), "GraspPose-Opt rows": grasp_opt_ids(),
+               "GraspMotion-Opt rows": motion_opt_ids()}
     print(f"machine: {machine_info()}")
-    print(f"subset: {ids.numel()} of {bm.num_vertices} vertices (143 markers + hands + feet)")
-    print(f"{'batch':>5} {'mode':>8} {'fwd full ms':>12} {'fwd sub ms':>11} {'f+b full ms':>12} {'f+b sub ms':>11} {'speed-up f+b':>12}")
+    print(f"torch threads: {torch.get_num_threads()}")
+    for name, ids in subsets.items():
+        print(f"subset {name}: {ids.numel()} of {bm.num_vertices} vertices")
+    print(f"{'batch':>5} {'mode':>8} {'subset':>22} {'f+b full ms':>12} {'f+b sub ms':>11} {'speed-up':>9}")
     for B in (1, 16, 64):
         p = BodyParams.zeros(B)
         p.body_pose.normal_(0, 0.2)
-        reps = 10 if B < 64 else 4
-
-        def fwd(full):
-            with torch.no_grad():
-                bm(p, full=True) if full else bm(p, vertex_ids=ids)
-
-        def fb(full):
-            q = p.detach().requires_grad_()
-            out = bm(q, full=True) if full else bm(q, vertex_ids=ids)
-            out.vertices.square().sum().backward()
-
         shape = bm.shape(p.phenotype[:1])
-        pose_only = ["transl", "global_orient", "body_pose", "left_hand", "right_hand", "eyes"]
+        for name, ids in subsets.items():
+            for mode in ("all", "fixshape"):
+                if mode == "all" and name.startswith("GraspMotion"):
+                    continue  # GraspMotion-Opt never optimizes the shape
 
-        def fb_fixed(full):  # phenotype fixed: rest bones and rest rows precomputed once
-            q = p.detach().requires_grad_(pose_only)
-            out = bm(q, full=True, shape=shape) if full else bm(q, vertex_ids=ids, shape=shape)
-            out.vertices.square().sum().backward()
+                def run(sub, mode=mode, ids=ids):
+                    if mode == "all":
+                        q = p.detach().requires_grad_()
+                        out = bm(q, vertex_ids=ids) if sub else bm(q, full=True)
+                    else:  # phenotype fixed: rest bones and rest rows precomputed once
+                        q = p.detach().requires_grad_(POSE_ONLY)
+                        out = bm(q, vertex_ids=ids, shape=shape) if sub else bm(q, full=True, shape=shape)
+                    out.vertices.square().sum().backward()
 
-        r = [bench(lambda: fwd(True), reps), bench(lambda: fwd(False), reps),
-             bench(lambda: fb(True), reps), bench(lambda: fb(False), reps)]
-        print(f"{B:>5} {'all':>8} {r[0]*1e3:12.1f} {r[1]*1e3:11.1f} {r[2]*1e3:12.1f} {r[3]*1e3:11.1f} {r[2]/r[3]:11.1f}x")
-        f = [bench(lambda: fb_fixed(True), reps), bench(lambda: fb_fixed(False), reps)]
-        print(f"{B:>5} {'fixshape':>8} {'':>12} {'':>11} {f[0]*1e3:12.1f} {f[1]*1e3:11.1f} {f[0]/f[1]:11.1f}x")
+                reps = args.reps if B < 64 else max(3, args.reps // 2 + 1)
+                full, sub = paired(lambda: run(False), lambda: run(True), reps)
+                print(f"{B:>5} {mode:>8} {name:>22} {full * 1e3:12.1f} {sub * 1e3:11.1f} {full / sub:8.1f}x")
 
 
 if __name__ == "__main__":

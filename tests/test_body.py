@@ -92,3 +92,35 @@ def test_cli_help_and_version():
     assert r.returncode == 0 and "generate" in r.stdout
     r = subprocess.run([sys.executable, "-m", "synth", "--version"], capture_output=True, text=True)
     assert r.returncode == 0 and "synth" in r.stdout
+
+
+def test_blended_skinning_backward_matches_autograd():
+    """The hand-written backward of the skinning apply is the exact gradient (float64 gradcheck),
+    including a rest shape shared by the batch (expanded, as the fixed-shape path passes it)."""
+    from saga.body.model import _ApplyBlended
+
+    g = torch.Generator().manual_seed(0)
+    A = torch.randn(5, 2, 3, 4, dtype=torch.float64, generator=g, requires_grad=True)
+    x = torch.randn(2, 5, 3, dtype=torch.float64, generator=g, requires_grad=True)
+    assert torch.autograd.gradcheck(_ApplyBlended.apply, (A, x))
+    x1 = torch.randn(1, 5, 3, dtype=torch.float64, generator=g, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda a, y: _ApplyBlended.apply(a, y.expand(2, -1, -1)), (A, x1))
+    ref = torch.einsum("vbij,bvj->bvi", A[..., :3], x) + A[..., 3].transpose(0, 1)
+    assert torch.allclose(_ApplyBlended.apply(A, x), ref)
+
+
+def test_blend_coeffs_match_anny_values_and_gradients(bm):
+    """BodyModel's gathered product equals Anny's masked product, bounds included."""
+    assert bm._factor_idx is not None  # the fast path is the one in use
+    m = bm.anny
+    p = torch.rand(16, 6, generator=torch.Generator().manual_seed(0))
+    p[0], p[1], p[2] = 0.0, 1.0, 0.5
+    ref_in = p.clone().requires_grad_()
+    ref = m._get_phenotype_blendshape_coefficients(ref_in, ref_in.new_zeros(16, 0), ref_in.new_zeros(16, 0))
+    ours_in = p.clone().requires_grad_()
+    ours = bm.blend_coeffs(ours_in)
+    assert torch.allclose(ours, ref, atol=1e-6)
+    w = torch.randn_like(ref)
+    (ref * w).sum().backward()
+    (ours * w).sum().backward()
+    assert torch.allclose(ours_in.grad, ref_in.grad, atol=1e-4, rtol=1e-4)

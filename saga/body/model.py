@@ -125,6 +125,42 @@ class BodyOutput:
     bone_transforms: torch.Tensor  # (B, J, 4, 4) skinning transforms (posed @ rest^-1)
 
 
+def _key(ids: Optional[torch.Tensor]):
+    """Identity of an id tensor for the row caches (an in-place edit bumps its version)."""
+    return None if ids is None else (ids.data_ptr(), ids.numel(), str(ids.device), ids._version)
+
+
+class _ApplyBlended(torch.autograd.Function):
+    """v = A[..., :3] x + A[..., 3] per vertex: A (Vs, B, 3, 4) blended transforms, x (B, Vs, 3)
+    rest vertices -> (B, Vs, 3). In-place multiply-adds, no broadcast reductions."""
+
+    @staticmethod
+    def forward(ctx, A: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        xt = x.transpose(0, 1)
+        v = A[..., 3].clone()
+        for k in range(3):
+            v.addcmul_(A[..., k], xt[..., k:k + 1])
+        ctx.save_for_backward(A, x)
+        return v.transpose(0, 1)
+
+    @staticmethod
+    def backward(ctx, g: torch.Tensor):
+        A, x = ctx.saved_tensors
+        gt = g.transpose(0, 1).contiguous()  # (Vs, B, 3)
+        gA = gx = None
+        if ctx.needs_input_grad[0]:
+            gA = torch.empty_like(A)
+            torch.mul(gt[..., :, None], x.transpose(0, 1)[..., None, :], out=gA[..., :3])
+            gA[..., 3] = gt
+        if ctx.needs_input_grad[1]:
+            gx = torch.empty_like(gt)
+            for k in range(3):
+                torch.mul(A[..., 0, k], gt[..., 0], out=gx[..., k])
+                gx[..., k].addcmul_(A[..., 1, k], gt[..., 1]).addcmul_(A[..., 2, k], gt[..., 2])
+            gx = gx.transpose(0, 1)
+        return gA, gx
+
+
 @functools.lru_cache(maxsize=4)
 def _anny(device_str: str):
     import anny  # noqa: deferred: a minute on the very first build, then cached in ~/.cache/anny
@@ -153,7 +189,9 @@ class BodyModel(torch.nn.Module):
         W = torch.zeros(m.template_vertices.shape[0], len(labels), dtype=torch.float32)
         W.scatter_add_(1, m.vertex_bone_indices.long().cpu(), m.vertex_bone_weights.float().cpu())
         self.register_buffer("skin_weights", W, persistent=False)
+        self._row_cache: dict = {}  # see _rows
         self.to(device)
+        self._factor_idx = self._phenotype_factor_index()
 
     # --- sizes -----------------------------------------------------------------
     @property
@@ -173,13 +211,51 @@ class BodyModel(torch.nn.Module):
 
     # --- pieces ----------------------------------------------------------------
     def blend_coeffs(self, phenotype: torch.Tensor) -> torch.Tensor:
-        """(B, 6) phenotype in [0, 1] -> (B, K) Anny blendshape coefficients."""
+        """(B, 6) phenotype in [0, 1] -> (B, K) Anny blendshape coefficients.
+
+        Anny forms each of its 624 raw phenotype blendshape weights as a product over all 26
+        variation weights (a masked product); the product has 3-6 real factors, so gathering just
+        those gives the same numbers with a 4x cheaper backward (tests compare with Anny's own)."""
         m = self.anny
         p = phenotype.clamp(0.0, 1.0)
+        if self._factor_idx is None:
+            B = p.shape[0]
+            lc = p.new_zeros(B, len(m.local_change_labels))
+            fa = p.new_zeros(B, len(m.facial_action_labels))
+            return m._get_phenotype_blendshape_coefficients(p, lc, fa)
+        from anny.models.phenotype import PHENOTYPE_VARIATIONS
+        from anny.utils.interpolation import linear_interpolation_coefficients
+
         B = p.shape[0]
-        lc = p.new_zeros(B, len(m.local_change_labels))
-        fa = p.new_zeros(B, len(m.facial_action_labels))
-        return m._get_phenotype_blendshape_coefficients(p, lc, fa)
+        labels = list(m.phenotype_labels)
+        cols = []
+        for feature, keys in PHENOTYPE_VARIATIONS.items():
+            if feature == "race":  # not a BodyModel parameter: Anny's default, equal thirds
+                cols.append(p.new_full((B, len(keys)), 1.0 / 3.0))
+                continue
+            v = p[:, labels.index(feature)] if feature in labels else p.new_full((B,), 0.5)
+            cols.append(linear_interpolation_coefficients(v, m.anchors[feature], extrapolate=m.extrapolate_phenotypes))
+        cols.append(p.new_ones(B, 1))  # the padding factor
+        w = torch.cat(cols, 1)[:, self._factor_idx].prod(-1)  # (B, 624)
+        return w @ m.phenotype_blendshape_projection
+
+    def _phenotype_factor_index(self) -> Optional[torch.Tensor]:
+        """(624, F) variation columns of each raw blendshape's product, padded with the ones
+        column; None when this Anny build is not the layout blend_coeffs reproduces."""
+        from anny.models.phenotype import PHENOTYPE_VARIATIONS
+
+        m = self.anny
+        mask = getattr(m, "stacked_phenotype_blend_shapes_mask", None)
+        n_var = sum(len(v) for v in PHENOTYPE_VARIATIONS.values())
+        if (mask is None or m.phenotype_blendshape_projection is None or len(m.local_change_labels)
+                or len(m.facial_action_labels) or mask.shape[1] != n_var or "race" not in PHENOTYPE_VARIATIONS):
+            return None
+        mask = mask.detach().cpu() > 0.5
+        idx = torch.full((mask.shape[0], int(mask.sum(1).max())), n_var, dtype=torch.long)
+        for k, row in enumerate(mask):
+            nz = torch.nonzero(row).flatten()
+            idx[k, : len(nz)] = nz
+        return idx.to(self.device)
 
     def rest_bones(self, coeffs: torch.Tensor) -> torch.Tensor:
         """(B, K) -> rest bone poses (B, J, 4, 4), without touching the vertices."""
@@ -203,8 +279,38 @@ class BodyModel(torch.nn.Module):
         m = self.anny
         if vertex_ids is None:
             return m.template_vertices[None] + torch.einsum("bk,kvc->bvc", coeffs, m.blendshapes)
-        return m.template_vertices[vertex_ids][None] + torch.einsum(
-            "bk,kvc->bvc", coeffs, m.blendshapes[:, vertex_ids])
+        template, shapes, _ = self._rows(vertex_ids)
+        return template[None] + torch.einsum("bk,kvc->bvc", coeffs, shapes)
+
+    def _rows(self, vertex_ids: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Template (Vs, 3), blendshape (K, Vs, 3) and skinning-weight (Vs, J) rows of a subset.
+        Optimizers pass the same id tensor every step, so the gathers (~11 MB for 5k rows) are kept
+        per tensor; the cache holds the tensor, so its address cannot be reused meanwhile."""
+        def make():
+            ids = vertex_ids.to(self.device)
+            return vertex_ids, self.anny.template_vertices[ids], self.anny.blendshapes[:, ids], self.skin_weights[ids]
+        return self._cached(("rows", _key(vertex_ids)), make)[1:]
+
+    def _cached(self, key, make):
+        hit = self._row_cache.get(key)
+        if hit is None:
+            hit = make()
+            if len(self._row_cache) >= 16:
+                self._row_cache.pop(next(iter(self._row_cache)))
+            self._row_cache[key] = hit
+        return hit
+
+    def _subset_ids(self, vertex_ids, marker_ids, all_vertices: bool) -> torch.Tensor:
+        """The rows one forward evaluates: vertex_ids (or every vertex) then marker_ids, as one
+        tensor that stays the same object across steps (so the row caches hit)."""
+        if marker_ids is None:
+            return vertex_ids if vertex_ids.device == self.device else vertex_ids.to(self.device)
+        parts = [torch.arange(self.num_vertices, device=self.device)] if all_vertices else []
+        if vertex_ids is not None:
+            parts.append(vertex_ids.to(self.device))
+        parts.append(marker_ids.to(self.device))
+        return self._cached(("cat", _key(vertex_ids), _key(marker_ids), all_vertices),
+                            lambda: (vertex_ids, marker_ids, torch.cat(parts)))[-1]
 
     def delta_transforms(self, p: BodyParams) -> torch.Tensor:
         """BodyParams -> (B, J, 4, 4) Anny 'local-bone' deltas (root: its world pose)."""
@@ -248,13 +354,13 @@ class BodyModel(torch.nn.Module):
     def skin(self, T: torch.Tensor, rest_v: torch.Tensor, vertex_ids: Optional[torch.Tensor]) -> torch.Tensor:
         """Linear blend skinning of (B, Vs, 3) rest vertices with (B, J, 4, 4) transforms.
 
-        One GEMM blends the bone transforms per vertex; the 3x3 apply is written out
-        elementwise (batched tiny matmuls are slow on CPU, forward and backward)."""
-        Wv = self.skin_weights if vertex_ids is None else self.skin_weights[vertex_ids]
+        One GEMM blends the bone transforms per vertex into (Vs, B, 3, 4); `_ApplyBlended`
+        applies them with a hand-written backward (autograd's broadcast-and-reduce graph of the
+        same few elementwise ops was 2x slower on CPU)."""
+        Wv = self.skin_weights if vertex_ids is None else self._rows(vertex_ids)[2]
         B, J = T.shape[:2]
-        A = (Wv @ T[:, :, :3, :].permute(1, 0, 2, 3).reshape(J, B * 12)).reshape(-1, B, 3, 4).transpose(0, 1)
-        x, y, z = rest_v.unbind(-1)
-        return A[..., 0] * x[..., None] + A[..., 1] * y[..., None] + A[..., 2] * z[..., None] + A[..., 3]
+        A = (Wv @ T[:, :, :3, :].permute(1, 0, 2, 3).reshape(J, B * 12)).reshape(-1, B, 3, 4)
+        return _ApplyBlended.apply(A, rest_v)
 
     # --- forward ---------------------------------------------------------------
     def forward(self, params: BodyParams, vertex_ids: Optional[torch.Tensor] = None,
@@ -267,17 +373,10 @@ class BodyModel(torch.nn.Module):
         shape: `self.shape(phenotype)` when the phenotype is fixed (params.phenotype is then ignored).
         """
         T, W, coeffs = self.pose(params, shape=shape)
-        parts = []
-        if vertex_ids is not None:
-            parts.append(vertex_ids.to(self.device))
-        elif full:
-            parts.append(torch.arange(self.num_vertices, device=self.device))
-        if marker_ids is not None:
-            parts.append(marker_ids.to(self.device))
         verts = markers = None
-        if parts:
-            ids = torch.cat(parts)
-            use_all = full and vertex_ids is None and marker_ids is None
+        use_all = full and vertex_ids is None and marker_ids is None
+        if use_all or vertex_ids is not None or marker_ids is not None:
+            ids = None if use_all else self._subset_ids(vertex_ids, marker_ids, full and vertex_ids is None)
             key = None
             if shape is not None:  # callers pass the same id tensors every step: cache their rest rows
                 key = tuple((t.data_ptr(), t.numel()) if t is not None else None for t in (vertex_ids, marker_ids))
