@@ -15,11 +15,12 @@ the sampled markers, w/ rows: the optimized bodies' markers), contact ratio (som
 within 5 mm), interpenetration volume (cm^3) and depth (cm), means over samples then objects.
 Seconds per grasp = (sampling + full GraspPose-Opt) / n, one batch of n.
 
-WholeGrasp-single heuristic contact (paper appendix, E_cont^h): the paper attracts hand vertices
-whose prior contact probability is > 0.7 and that lie within 2 cm of the object. Here it goes
-through GraspPose-Opt's marker-contact term: weight C_m = the right-hand marker's contact rate in
-the training shards of `--data`, for markers whose sampled position is within 2 cm of the object
-(judged once, on the sample). No 0.7 cut: no marker of the bootstrap data reaches that rate.
+WholeGrasp-single heuristic contact (paper appendix, E_cont^h): models without contact outputs
+(single, GrabNet-style) are optimized with E_cont^h in place of the mutual contact term: hand
+vertices whose prior contact rate C_h passes the cut and that lie within 2 cm of the object are
+pulled onto it (saga.grasp.losses.heuristic_contact_loss). C_H is each right-hand vertex's rate of
+being within 1 cm of the object over the training shards of `--data`. The cut is the paper's 0.7,
+lowered to the 90th percentile of C_H when that is smaller (see heuristic_threshold).
 
 Writes --json / --md, and with --sheet FILE.png five random samples for one unseen object in
 the form of the paper's Fig. 5 (front and top views, hand close-up, object contact map).
@@ -50,7 +51,7 @@ PAPER_TABLE1 = {
 }
 TARGETS = {"contact_ratio": 0.94, "volume_cm3": 0.5, "depth_cm": 0.2, "seconds_per_grasp": 10.0}
 METRICS = ("apd", "contact_ratio", "volume_cm3", "depth_cm")
-HEURISTIC_RADIUS = 0.02  # m, the paper's 2 cm gate of E_cont^h
+PAPER_HEURISTIC_THRESHOLD = 0.7  # C_h cut of E_cont^h (the 2 cm gate: GraspOptConfig.heuristic_radius)
 
 
 class EvalError(ValueError):
@@ -158,28 +159,38 @@ def dataset_split(data: Path) -> tuple[list[str], list[str]]:
 
 
 def hand_contact_prior(data: Optional[Path], train_ids: list[str]) -> Optional[np.ndarray]:
-    """(143,) contact rate of each marker over the training shards (right-hand markers only), or None."""
+    """(Vh,) C_H: how often each right-hand vertex is within 1 cm of the object's points over the
+    training shards' grasps (bodies rebuilt from their parameters), or None without shards."""
     if data is None:
         return None
-    from saga.grasp.parts import grasp_parts
+    import torch
 
-    rates, count = np.zeros(143), 0
+    from saga.body.model import BodyParams, default_body
+    from saga.grasp.labels import hand_vertex_contact
+
+    bm = default_body("cpu")
+    rates, count = None, 0
     for f in sorted(Path(data).rglob("*.npz")):
         if f.parent.name not in train_ids:
             continue
         try:
             with np.load(f, allow_pickle=False) as z:
-                mc = np.asarray(z["marker_contact"], np.float64)
-        except Exception:  # noqa: BLE001 - a shard being written right now: skip it
+                params = BodyParams.from_numpy({k[5:]: z[k] for k in z.files if k.startswith("body/")})
+                # shard points and markers are object-centred; the bodies stand in the world
+                pts = torch.as_tensor(z["points"] + z["placement"][:, None, :3, 3], dtype=torch.float32)
+        except Exception:  # noqa: BLE001 - a shard being written right now, or an old layout: skip it
             continue
-        if mc.ndim == 2 and mc.shape[1] == 143:
-            rates += mc.sum(0)
-            count += len(mc)
-    if count == 0:
-        return None
-    prior = rates / count
-    prior[~grasp_parts("cpu").marker_is_rhand.numpy()] = 0.0
-    return prior
+        hit = hand_vertex_contact(bm, params, pts).sum(0).double().numpy()
+        rates = hit if rates is None else rates + hit
+        count += params.batch_size
+    return None if count == 0 else rates / count
+
+
+def heuristic_threshold(prior: np.ndarray) -> float:
+    """The paper's C_h > 0.7 cut, lowered to the prior's 90th percentile when fewer vertices pass:
+    the bootstrap grasps spread contact more evenly than GRAB (on the 821-grasp set 4 of 1,602
+    vertices exceed 0.7), and a handful of vertices would make a weak baseline."""
+    return float(min(PAPER_HEURISTIC_THRESHOLD, np.quantile(prior, 0.9)))
 
 
 def select_objects(libs: str, wanted: Optional[list[str]], val_ids: list[str]) -> list:
@@ -315,18 +326,6 @@ def _opt_config(steps: tuple, contacts: bool):
     return cfg
 
 
-def heuristic_marker_contact(prior: Optional[np.ndarray], markers, scene: Scene):
-    """(B, 143) E_cont^h weights: prior rate for right-hand markers within 2 cm of the object points."""
-    import torch
-
-    B = markers.shape[0]
-    if prior is None:
-        return torch.zeros(B, 143)
-    pts = torch.as_tensor(scene.gobj.points @ scene.pose[:3, :3].T + scene.pose[:3, 3], dtype=torch.float32)
-    d = torch.cdist(markers.float(), pts[None].expand(B, -1, -1)).min(-1).values  # (B, 143)
-    return torch.as_tensor(prior, dtype=torch.float32)[None] * (d < HEURISTIC_RADIUS).float()
-
-
 def run_model(bm, lm: LoadedModel, scene: Scene, n: int, seed: int, steps: tuple, prior, volume: bool,
               without: bool = True) -> dict:
     """Sample n grasps, recover bodies without and with GraspPose-Opt, measure both."""
@@ -348,11 +347,17 @@ def run_model(bm, lm: LoadedModel, scene: Scene, n: int, seed: int, steps: tuple
         bp = s["body_params"]
         init = bp.replace(transl=bp.transl + ct.to(bp.transl)).detach().to(bm.device)
     P = scene.gobj.points.shape[0]
+    cfg_w = _opt_config(steps, True)
+    hand_prior = None
     if kind == "wholegrasp":
         mc, oc, contact_src = s["marker_contact"].cpu(), s["object_contact"].cpu(), "predicted"
-    else:
-        mc, oc = heuristic_marker_contact(prior, markers, scene), torch.zeros(n, P)
-        contact_src = "heuristic" if prior is not None else "none (no --data for the heuristic prior)"
+    else:  # no contact outputs: E_cont^h with the fixed hand pattern (or no contact term at all)
+        mc, oc = torch.zeros(n, 143), torch.zeros(n, P)
+        contact_src = "none (no --data for the heuristic prior)"
+        if prior is not None:
+            hand_prior = torch.as_tensor(prior, dtype=torch.float32)
+            cfg_w.heuristic_threshold = heuristic_threshold(prior)
+            contact_src = f"heuristic (C_h > {cfg_w.heuristic_threshold:.2f})"
     geom = scene.geometry(n, bm.device)
     dev = bm.device
     t1 = time.perf_counter()
@@ -365,7 +370,7 @@ def run_model(bm, lm: LoadedModel, scene: Scene, n: int, seed: int, steps: tuple
                                  torch.zeros(n, P, device=dev), None, _opt_config(steps, False))
     t_fit = time.perf_counter() - t1
     t2, c2 = time.perf_counter(), time.process_time()
-    p_w, info = grasp_pose_opt(bm, geom, markers.to(dev), mc.to(dev), oc.to(dev), init, _opt_config(steps, True))
+    p_w, info = grasp_pose_opt(bm, geom, markers.to(dev), mc.to(dev), oc.to(dev), init, cfg_w, hand_prior=hand_prior)
     t_opt, c_opt = time.perf_counter() - t2, time.process_time() - c2
     m_w = body_metrics(bm, p_w, scene, volume)
     out = {"kind": kind, "weights": lm.path, "contact_source": contact_src}
@@ -825,7 +830,11 @@ def evaluate(args, progress=None) -> tuple[dict, dict, dict]:
                      "workers": args.workers, "weights": [m.path for m in models],
                      "data": None if args.data is None else str(args.data),
                      "objects_from": args.objects, "val_objects": val_ids,
-                     "heuristic_prior": None if prior is None else "right-hand marker contact rates of the training shards",
+                     "heuristic_prior": None if prior is None else {
+                         "what": "right-hand vertex contact rates (within 1 cm) over the training shards",
+                         "threshold": heuristic_threshold(prior),
+                         "vertices_above": int((prior > heuristic_threshold(prior)).sum()),
+                         "max_rate": float(prior.max())},
                      "machine": f"{platform.machine()} {platform.processor() or ''} torch {torch.__version__}".strip(),
                      "load_average": load, "wall_s": time.perf_counter() - t_all},
         "objects": results,

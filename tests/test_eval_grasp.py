@@ -129,18 +129,32 @@ def test_bad_options_and_unknown_object(weights, tmp_path, capsys):
 
 
 def test_dataset_split_and_heuristic_prior(tmp_path):
-    from saga.grasp.parts import grasp_parts
-    from synth.eval_grasp import EvalError, dataset_split, hand_contact_prior
+    import torch
 
-    hand = grasp_parts("cpu").marker_is_rhand.numpy()
+    from saga.body.model import BodyParams, default_body
+    from saga.grasp.parts import grasp_parts
+    from synth.eval_grasp import EvalError, dataset_split, hand_contact_prior, heuristic_threshold
+
+    bm = default_body("cpu")
+    params = BodyParams.zeros(4)
+    params.transl[:] = torch.tensor([0.0, 0.0, 0.9])
+    with torch.no_grad():
+        hand = bm(params, vertex_ids=grasp_parts("cpu").rhand).vertices.numpy()  # (4, Vh, 3) world
+    centre = np.array([0.3, 0.2, 1.0])
+    pts = np.concatenate([hand, hand[:, :2048 - hand.shape[1]]], 1) - centre  # object-centred, as shards
+    pts[2:] += 1.0  # grasps 2-3: the object 1 m away from the hand
+    placement = np.tile(np.eye(4), (4, 1, 1))
+    placement[:, :3, 3] = centre
+    body = {f"body/{k}": v for k, v in params.numpy().items()}
     for oid, split in (("bottle", "val"), ("mug", "train")):
         (tmp_path / oid).mkdir()
-        mc = np.zeros((4, 143), bool)
-        mc[:2] = True  # every marker in contact in half the grasps
-        np.savez(tmp_path / oid / "b00000.npz", marker_contact=mc, split=np.array(split))
+        np.savez(tmp_path / oid / "b00000.npz", points=pts.astype(np.float32), placement=placement,
+                 split=np.array(split), **body)
     train_ids, val_ids = dataset_split(tmp_path)
     assert train_ids == ["mug"] and val_ids == ["bottle"]  # sha1 split of the folder names
     prior = hand_contact_prior(tmp_path, train_ids)
-    assert np.allclose(prior[hand], 0.5) and np.all(prior[~hand] == 0)
+    assert prior.shape == (grasp_parts("cpu").rhand.numel(),) and np.allclose(prior, 0.5)
+    assert heuristic_threshold(prior) == pytest.approx(0.5)  # a flat prior: its 90th percentile, not 0.7
+    assert heuristic_threshold(np.r_[np.full(10, 0.9), np.zeros(10)]) == 0.7
     with pytest.raises(EvalError, match="not found"):
         dataset_split(tmp_path / "missing")

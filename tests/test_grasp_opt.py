@@ -39,6 +39,18 @@ def test_object_contact_pulls_marked_points_together():
     assert gm[0, 0, 0] > 0
 
 
+def test_heuristic_contact_pulls_only_likely_and_near_hand_vertices():
+    """E_cont^h: vertex 0 (C_h 0.9, 1 cm away) is pulled in; vertex 1 (C_h 0.9, 5 cm: beyond the
+    2 cm gate) and vertex 2 (C_h 0.3, below the cut) are left alone."""
+    obj = torch.tensor([[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]]])
+    hand = torch.tensor([[[0.0, 0.0, 0.01], [1.0, 0.0, 0.05], [2.0, 0.0, 0.01]]])
+    prior = torch.tensor([0.9, 0.9, 0.3])
+    e = L.heuristic_contact_loss(hand, obj, prior, threshold=0.7, radius=0.02)
+    assert float(e) == pytest.approx(0.9 * 0.01 ** 2, rel=1e-5)
+    g = _grad(lambda h: L.heuristic_contact_loss(h, obj, prior), hand)
+    assert g[0, 0, 2] > 0 and torch.all(g[0, 1:] == 0)
+
+
 def _sphere_sdf():
     import trimesh
 
@@ -128,3 +140,39 @@ def test_grasp_pose_opt_recovers_perturbed_fit():
                              GraspOptConfig(steps=(60, 100, 30)))
     assert torch.all(start_err > 0.03)
     assert torch.all(info["marker_err"] < 0.01), info["marker_err"]
+
+
+def test_grasp_pose_opt_heuristic_contact_replaces_mutual_term():
+    """WholeGrasp-single's optimization: with hand_prior the contact term is E_cont^h (a hand
+    resting 1 cm above a box gets a positive term), the contact inputs are ignored, and a prior of
+    the wrong length is refused."""
+    import trimesh
+
+    from saga.body.model import BodyParams, default_body
+    from saga.grasp.optimize import GraspOptConfig, ObjectGeometry, grasp_pose_opt
+    from saga.grasp.parts import grasp_parts
+
+    bm = default_body()
+    parts = grasp_parts()
+    p0 = BodyParams.zeros(1)
+    p0.transl[:, 2] = bm.standing_height(p0.phenotype)
+    with torch.no_grad():
+        hand = bm(p0, vertex_ids=parts.rhand).vertices[0]
+        target = bm(p0, marker_ids=parts.markers).markers
+    box = trimesh.creation.box((0.2, 0.2, 0.2))
+    pts, fi = trimesh.sample.sample_surface(box, 2048, seed=0)
+    pose = np.eye(4)[None].copy()
+    lowest = hand[hand[:, 2].argmin()].numpy()
+    pose[0, :3, 3] = lowest - [0.0, 0.0, 0.1 + 0.01]  # box top 1 cm below the lowest hand vertex
+    geom = ObjectGeometry.from_object(pts, box.face_normals[fi], SDFGrid.from_mesh(box.vertices, box.faces), pose)
+    prior = torch.full((parts.rhand.numel(),), 0.9)
+    cfg = GraspOptConfig(steps=(1, 1, 1))
+    _, info = grasp_pose_opt(bm, geom, target, torch.ones(1, 143), torch.ones(1, 2048), p0.detach(), cfg,
+                             hand_prior=prior)
+    assert float(info["terms"]["cont"][0]) > 0
+    _, info0 = grasp_pose_opt(bm, geom, target, torch.ones(1, 143), torch.ones(1, 2048), p0.detach(), cfg,
+                              hand_prior=torch.zeros(parts.rhand.numel()))
+    assert float(info0["terms"]["cont"][0]) == 0  # no vertex above the cut: the mutual term is not used
+    with pytest.raises(ValueError, match="hand_prior"):
+        grasp_pose_opt(bm, geom, target, torch.ones(1, 143), torch.ones(1, 2048), p0.detach(), cfg,
+                       hand_prior=torch.zeros(7))

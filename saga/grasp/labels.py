@@ -129,6 +129,18 @@ def grasp_labels(bm: BodyModel, params: BodyParams, geom: ObjectGeometry) -> dic
     }
 
 
+@torch.no_grad()
+def hand_vertex_contact(bm: BodyModel, params: BodyParams, points: torch.Tensor,
+                        radius: float = MARKER_CONTACT) -> torch.Tensor:
+    """(B, Vh) bool: right-hand vertex (grasp_parts().rhand order) within `radius` of the object's
+    points (B, O, 3), both in the same frame. Summed over a grasp set it gives the fixed hand
+    contact pattern C_H of WholeGrasp-single's heuristic optimization."""
+    parts = grasp_parts(bm.device)
+    hand = bm(params, vertex_ids=parts.rhand).vertices
+    d2, _ = nearest(hand, points.to(hand))
+    return d2 < radius * radius
+
+
 def count_reasons(reasons) -> dict:
     c = Counter(r for r in reasons if r)
     return {k: int(c.get(k, 0)) for k in REASONS}

@@ -34,6 +34,18 @@ def object_contact_loss(obj_points: torch.Tensor, obj_contact: torch.Tensor, bod
     return w_obj * (obj_contact * d_o).sum(1) + w_marker * (marker_contact * d_m).sum(1)
 
 
+def heuristic_contact_loss(hand_verts: torch.Tensor, obj_points: torch.Tensor, prior: torch.Tensor,
+                           threshold: float = 0.7, radius: float = 0.02) -> torch.Tensor:
+    """E_cont^h of WholeGrasp-single (appendix) without its weight:
+    sum_h 1(C_h > threshold) 1(d(h, O) < radius^2) C_h d(h, O).
+
+    hand_verts (B, Vh, 3), obj_points (B, O, 3), prior (Vh,) hand-vertex contact rates C_H in [0, 1]
+    (a fixed pattern: the model predicts no contacts). The indicator is not differentiated."""
+    d, _ = nearest(hand_verts, obj_points)  # (B, Vh) squared
+    on = (prior > threshold)[None] & (d.detach() < radius * radius)
+    return (on * prior[None] * d).sum(1)
+
+
 def hand_collision_loss(sdf_values: torch.Tensor, sigma: float = 0.0) -> torch.Tensor:
     """First term of Eq. 6 without its weight: sum_b max(-S(b, O), sigma_b) - sigma_b.
 

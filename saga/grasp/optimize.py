@@ -73,6 +73,9 @@ class GraspOptConfig:
     w_cont_m: float = 15.0  # alpha_cont^m
     w_colli_o: float = 100.0  # alpha_colli^O (object points inside the hand)
     w_colli_b: float = 200.0  # alpha_colli^B (hand vertices inside the object)
+    w_cont_h: float = 15.0  # alpha_cont^h of WholeGrasp-single's heuristic term (the paper gives none: alpha_cont^m's)
+    heuristic_threshold: float = 0.7  # C_h above which a hand vertex is pulled to the object (paper: 0.7)
+    heuristic_radius: float = 0.02  # m, only vertices already this close (paper: 2 cm)
     w_theta: float = 0.0005  # alpha_theta
     w_ground: float = 1.0  # alpha_cont (feet heights), per sole vertex (mean over soles x 100)
     w_support: float = 200.0  # body vertices inside the support box (not in the paper)
@@ -241,13 +244,17 @@ def run_stage(p: BodyParams, names: list[str], steps: int, lr: float, objective,
 
 def grasp_pose_opt(bm: BodyModel, obj: ObjectGeometry, target_markers: torch.Tensor, marker_contact: torch.Tensor,
                    object_contact: torch.Tensor, init: Optional[BodyParams] = None,
-                   config: Optional[GraspOptConfig] = None) -> tuple[BodyParams, dict]:
+                   config: Optional[GraspOptConfig] = None, hand_prior: Optional[torch.Tensor] = None
+                   ) -> tuple[BodyParams, dict]:
     """GraspPose-Opt: fit Anny to sampled markers and contacts (Alg. WholeGrasp-Opt).
 
     target_markers (B, 143, 3) world; marker_contact (B, 143) and object_contact (B, O)
     contact probabilities in [0, 1] (O = obj.points.shape[1]); init: starting BodyParams
-    (None: rest pose standing at the markers' centroid). Returns the optimized BodyParams
-    and info {'loss': (B,), 'marker_err': (B,) mean marker error m, 'terms': dict of (B,)}.
+    (None: rest pose standing at the markers' centroid). hand_prior: (Vh,) contact rates of
+    the right-hand vertices (grasp_parts().rhand order): WholeGrasp-single's heuristic
+    optimization, whose E_cont^h replaces the mutual contact term (the contacts are then unused).
+    Returns the optimized BodyParams and info {'loss': (B,), 'marker_err': (B,) mean marker
+    error m, 'terms': dict of (B,)}.
     """
     cfg = config or GraspOptConfig()
     dev = target_markers.device
@@ -261,6 +268,10 @@ def grasp_pose_opt(bm: BodyModel, obj: ObjectGeometry, target_markers: torch.Ten
         init.transl = target_markers.mean(1).detach().clone()
     prior = _body_prior()
     rh_sub = parts.rhand  # all right-hand vertices
+    if hand_prior is not None:
+        hand_prior = torch.as_tensor(hand_prior, dtype=torch.float32, device=dev)
+        if hand_prior.shape != (rh_sub.numel(),):
+            raise ValueError(f"hand_prior: expected ({rh_sub.numel()},) right-hand vertex rates, got {tuple(hand_prior.shape)}")
     ev = Evaluator(bm, parts, {"markers": parts.markers, "hand": rh_sub, "soles": parts.soles, "body": parts.body})
     faces = parts.rhand_faces.to(dev)
 
@@ -298,9 +309,14 @@ def grasp_pose_opt(bm: BodyModel, obj: ObjectGeometry, target_markers: torch.Ten
         hand = out["hand"]
         sd = obj.query(hand)
         normals = L.vertex_normals(hand, faces)
+        if hand_prior is None:
+            cont = L.object_contact_loss(obj.points, object_contact, hand, out["markers"], marker_contact,
+                                         cfg.w_cont_o, cfg.w_cont_m)
+        else:
+            cont = cfg.w_cont_h * L.heuristic_contact_loss(hand, obj.points, hand_prior, cfg.heuristic_threshold,
+                                                           cfg.heuristic_radius)
         t = {
-            "cont": L.object_contact_loss(obj.points, object_contact, hand, out["markers"], marker_contact,
-                                          cfg.w_cont_o, cfg.w_cont_m),
+            "cont": cont,
             "colli_b": L.hand_collision_loss(sd, cfg.sigma_b),
             "colli_o": L.object_point_collision_loss(obj.points, hand, normals.detach(), cfg.sigma_o),
             "ground": ground(out),
