@@ -120,10 +120,14 @@ def _default_color(object_id: str) -> tuple[float, float, float]:
 
 
 def _embedded_texture(mesh: trimesh.Trimesh, path: Path) -> Optional[str]:
-    """A texture image embedded in the file (glTF/GLB) written once to the cache, as a path.
+    """A texture image embedded in the file (glTF/GLB, or a PLY's TextureFile) written once to the cache, as a path.
 
     Cache: $SAGA_CACHE/textures or ~/.cache/saga/textures, keyed by the file's content hash
     (the user's object folder is never written to)."""
+    if path.suffix.lower() == ".ply":
+        with open(path, "rb") as fh:  # a PLY names its image in a header comment, else it has none:
+            if b"TextureFile" not in fh.read(4096):  # trimesh's 2x2 grey placeholder is no texture
+                return None
     mat = getattr(getattr(mesh, "visual", None), "material", None)
     img = getattr(mat, "baseColorTexture", None) or getattr(mat, "image", None)
     if img is None or getattr(mesh.visual, "uv", None) is None:

@@ -178,6 +178,8 @@ def test_shared_ycb_meshes():
     assert [o.id for o in objs] == ids
     for o in objs:
         assert o.source.endswith("nontextured.ply"), o.source  # not the vhacd decomposition
+        # UVs but no image in these PLYs: no texture (trimesh's grey 2x2 placeholder rendered them grey)
+        assert o.texture is None, (o.id, o.texture)
         assert o.units == "m" and o.watertight, o.id
         assert 0.01 < o.extents.max() < 0.5
         # files rest on z = 0 (to within 5 mm): the canonical shift is the height offset
