@@ -201,7 +201,8 @@ def test_retarget_round_trip(retargeted):
     # feet on the floor, no sliding added where the source foot is planted
     st = r.stats
     assert abs(float(out.joints[..., 2].min())) < 0.3
-    assert st["anny_slide_m_per_frame"] <= st["src_slide_m_per_frame"] + 0.003
+    assert st["anny_slide_m_per_frame"] <= st["src_slide_m_per_frame"]
+    assert st["anny_slide_m_per_frame"] < st["anny_slide_before_lock_m_per_frame"]  # the lock acted
     # FixedShapeBody = BodyModel
     ids = torch.arange(0, 13718, 97)
     j, v = FixedShapeBody(rt.bm, r.params.phenotype[:1], ids)(r.params)

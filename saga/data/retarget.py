@@ -535,8 +535,11 @@ def _sliding(points: np.ndarray, mask: np.ndarray) -> float:
 class Retargeter:
     """clip -> `Retargeted` on the default rig. Reuse one instance for a corpus."""
 
-    def __init__(self, device="cpu", n_vertex_targets: int = 200, steps: int = 0, lr: float = 0.002,
+    def __init__(self, device="cpu", n_vertex_targets: int = 200, steps: int = 40, lr: float = 0.002,
                  lock_weight: float = 30.0):
+        """steps: Adam steps of the all-frames refinement with the planted-foot lock after the
+        closed-form fit (0: closed form only, ~3x faster; on HDM05 jog clips its feet slid 0.28-0.31
+        cm/frame where the source's were planted and slid 0.23-0.27, with 40 steps 0.11-0.13)."""
         self.device = torch.device(device)
         self.rig = CmuMbRig(device)
         self.fitter = DefaultRigFitter(default_body(device))
