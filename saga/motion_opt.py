@@ -67,7 +67,7 @@ class MotionOptConfig:
     w_hand_smooth: float = 100.0
     w_skate: float = 300.0
     w_plant: float = 3000.0  # spread of a planted foot around its stance position (m^2)
-    w_ground: float = 100.0
+    w_ground: float = 1000.0  # 100 let the markers push a heel 4.9 cm through the floor for 3 frames (YCB run)
     w_support: float = 200.0
     skate_sigma: float = 0.001  # m/frame a planted foot may still move (0.03 m/s at 30 fps; metric: 0.075 m/s)
     # planted-foot labels (between the stages): a side's plant cost from the stage-1 fit

@@ -150,6 +150,7 @@ def test_motion_opt_keeps_the_ends_and_plants_a_foot(glide_run):
     # the feet stay on the ground (no hovering glide, no flight phase)
     feet = torch.cat([vsets["left_foot"], vsets["right_foot"]])
     assert v[:, feet, 2].min(1).values.abs().max() < 0.02
+    assert float(v[:, feet, 2].min()) > -0.005  # no foot through the floor (a YCB run had a heel 4.9 cm under it)
 
 
 def test_motion_opt_has_no_hand_jumps(glide_run):
