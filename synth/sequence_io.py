@@ -148,7 +148,7 @@ def load_scene(seq_dir: Path, resolution: Optional[tuple[int, int]] = None, came
         body_vertices=m["body_vertices"], body_faces=m["body_faces"], obj=obj, object_pose=m["object_pose"],
         support=support, fps=float(m["fps"]), body_labels={"contact": m["body_contact"].astype(np.float32)},
         object_labels={"contact": m["object_vertex_contact"]}, body_vertex_segments=seg, keypoints=kp,
-        skeleton=skel, cameras=cams, ground_size=60.0,
+        skeleton=skel, cameras=cams, ground_size=400.0,  # edges beyond the 100 m far clip: a straight horizon
         metadata={k: meta[k] for k in ("seed", "object", "placement", "models", "group", "id") if k in meta})
     scene.frame_attributes["foot_contact"] = m["foot_contact"]
     return scene
