@@ -193,6 +193,14 @@ class BodyModel(torch.nn.Module):
         self.to(device)
         self._factor_idx = self._phenotype_factor_index()
 
+    def _apply(self, fn, *args, **kwargs):
+        # .to() / .cuda(): the row caches hold tensors of the old device
+        self._row_cache = {}
+        out = super()._apply(fn, *args, **kwargs)
+        if getattr(self, "_factor_idx", None) is not None:
+            self._factor_idx = self._factor_idx.to(self.device)
+        return out
+
     # --- sizes -----------------------------------------------------------------
     @property
     def num_vertices(self) -> int:
