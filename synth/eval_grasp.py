@@ -832,8 +832,8 @@ def evaluate(args, progress=None) -> tuple[dict, dict, dict]:
                      "objects_from": args.objects, "val_objects": val_ids,
                      "heuristic_prior": None if prior is None else {
                          "what": "right-hand vertex contact rates (within 1 cm) over the training shards",
-                         "threshold": heuristic_threshold(prior),
-                         "vertices_above": int((prior > heuristic_threshold(prior)).sum()),
+                         "threshold": (cut := heuristic_threshold(prior)),
+                         "vertices_above": int((prior > cut).sum()),
                          "max_rate": float(prior.max())},
                      "machine": f"{platform.machine()} {platform.processor() or ''} torch {torch.__version__}".strip(),
                      "load_average": load, "wall_s": time.perf_counter() - t_all},

@@ -385,16 +385,14 @@ class BodyModel(torch.nn.Module):
         use_all = full and vertex_ids is None and marker_ids is None
         if use_all or vertex_ids is not None or marker_ids is not None:
             ids = None if use_all else self._subset_ids(vertex_ids, marker_ids, full and vertex_ids is None)
-            key = None
-            if shape is not None:  # callers pass the same id tensors every step: cache their rest rows
-                key = tuple((t.data_ptr(), t.numel()) if t is not None else None for t in (vertex_ids, marker_ids))
-                key = key + (use_all,)
+            # a fixed shape: its rest rows per row set (ids is the same tensor every step, see _subset_ids)
+            key = None if shape is None else ("all" if use_all else _key(ids))
             if key is not None and key in shape["rest_vertices"]:
                 rv = shape["rest_vertices"][key][-1]
             else:
                 rv = self.rest_vertices(coeffs, None if use_all else ids)
-                if key is not None:  # keep the id tensors alive so their addresses stay theirs
-                    shape["rest_vertices"][key] = (vertex_ids, marker_ids, rv)
+                if key is not None:  # keep the id tensor alive so its address stays its own
+                    shape["rest_vertices"][key] = (ids, rv)
             if rv.shape[0] != T.shape[0]:
                 rv = rv.expand(T.shape[0], -1, -1)
             v = self.skin(T, rv, None if use_all else ids)
