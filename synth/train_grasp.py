@@ -36,6 +36,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--kl-per-epoch", type=float, default=0.005,
                    help="lambda_KL = this * epoch, capped at 0.2 (paper: 0.005 over 40 epochs; use 0.2/E for E epochs)")
     p.add_argument("--restart", action="store_true", help="ignore an existing checkpoint.pt in --out")
+    p.add_argument("--init", type=Path, default=None,
+                   help="start from these weights (fine-tune, e.g. on a grown dataset) instead of a fresh model")
 
 
 # --- data ---------------------------------------------------------------------------------
@@ -187,6 +189,19 @@ def run(args) -> int:
             return 2
         start_epoch, history, opt_state = int(ck["epoch"]), list(ck["history"]), ck["optimizer"]
         print(f"train grasp: resuming {ckpt_path} at epoch {start_epoch}", flush=True)
+    elif args.init is not None:
+        from synth.weights import WeightsError, load_weights
+
+        try:
+            model = load_weights(args.init, device=args.device).train()
+        except (WeightsError, FileNotFoundError, ValueError) as exc:
+            print(f"synth train grasp: --init {args.init}: {exc}", file=sys.stderr)
+            return 2
+        if model.config.kind != args.model:
+            print(f"synth train grasp: --init {args.init} holds a {model.config.kind!r} model, not {args.model!r}",
+                  file=sys.stderr)
+            return 2
+        print(f"train grasp: starting from {args.init}", flush=True)
     else:
         marker_ids = None
         if args.model == "grabnet":
@@ -215,7 +230,7 @@ def run(args) -> int:
         metrics = {k: round(v, 5) for k, v in h.items() if isinstance(v, float)}
         save_weights(model, out / f"{args.model}.pt", meta={
             "epochs": epoch, "epochs_planned": args.epochs, "batch_size": args.batch_size, "lr": args.lr,
-            "kl_per_epoch": args.kl_per_epoch,
+            "kl_per_epoch": args.kl_per_epoch, "init": str(args.init) if args.init else None,
             "seed": args.seed, "metrics": metrics, "data": data_summary, "size_mb": round(size_mb(model), 2),
             "licences": "trained on bootstrap grasps on YCB objects (CC BY 4.0, Calli et al. 2015) and the "
                         "built-in procedural objects (ours); Anny body model (Apache-2.0 / CC0)"})
@@ -229,6 +244,7 @@ def run(args) -> int:
           weights=LossWeights(kl_per_epoch=args.kl_per_epoch), device=args.device,
           seed=args.seed, optimizer=optimizer, start_epoch=start_epoch, history=history,
           on_epoch_end=on_epoch_end, progress=lambda **kw: tqdm(**kw, dynamic_ncols=True),
+          init_output=args.init is None,
           time_limit_s=args.time_limit * 60 if args.time_limit else None)
     from saga.grasp.train import evaluate_samples
 

@@ -124,3 +124,17 @@ def test_blend_coeffs_match_anny_values_and_gradients(bm):
     (ref * w).sum().backward()
     (ours * w).sum().backward()
     assert torch.allclose(ours_in.grad, ref_in.grad, atol=1e-4, rtol=1e-4)
+
+
+def test_skinned_subset_normals_follow_the_posed_mesh(bm):
+    """skin_normals (blended rotations of rest normals) agree with the normals of the posed mesh."""
+    from saga.geometry import vertex_normals
+
+    p = _random_params(2, seed=3)
+    ids = torch.arange(0, bm.faces.max().item() + 1, 7)
+    out = bm(p, full=True)
+    ref = vertex_normals(out.vertices, bm.faces)[:, ids]
+    n = bm.skin_normals(out.bone_transforms, bm.rest_normals(bm.blend_coeffs(p.phenotype), ids), ids)
+    cos = (n * ref).sum(-1)
+    assert torch.allclose(n.norm(dim=-1), torch.ones_like(cos), atol=1e-5)
+    assert float(cos.mean()) > 0.95 and float(cos.quantile(0.1)) > 0.85

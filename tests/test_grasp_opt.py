@@ -176,3 +176,55 @@ def test_grasp_pose_opt_heuristic_contact_replaces_mutual_term():
     with pytest.raises(ValueError, match="hand_prior"):
         grasp_pose_opt(bm, geom, target, torch.ones(1, 143), torch.ones(1, 2048), p0.detach(), cfg,
                        hand_prior=torch.zeros(7))
+
+
+def test_body_collision_sees_an_object_inside_the_torso():
+    """A box swallowed by the belly: no body vertex is inside it (so the hand-style vertex term is
+    blind), but the object-points-in-body term is positive, and GraspPose-Opt's stage 1 moves the
+    body off it."""
+    import trimesh
+
+    from saga.body.model import BodyParams, default_body
+    from saga.grasp.optimize import GraspOptConfig, ObjectGeometry, grasp_pose_opt
+    from saga.grasp.parts import grasp_parts
+
+    bm = default_body()
+    parts = grasp_parts()
+    p0 = BodyParams.zeros(1)
+    p0.transl[:, 2] = bm.standing_height(p0.phenotype)
+    with torch.no_grad():
+        body = bm(p0, vertex_ids=parts.body).vertices[0]
+        target = bm(p0, marker_ids=parts.markers).markers
+    # a 4 cm cube at the centre of the torso's vertices around navel height
+    z = float(body[:, 2].min() + 0.6 * (body[:, 2].max() - body[:, 2].min()))
+    band = body[((body[:, 2] - z).abs() < 0.05) & (body[:, 0].abs() < 0.12)]  # the torso, not the arms
+    centre = np.array([float(band[:, 0].mean()), float(band[:, 1].mean()), z])
+    box = trimesh.creation.box((0.04, 0.04, 0.04))
+    pts, fi = trimesh.sample.sample_surface(box, 2048, seed=0)
+    pose = np.eye(4)[None].copy()
+    pose[0, :3, 3] = centre
+    geom = ObjectGeometry.from_object(pts, box.face_normals[fi], SDFGrid.from_mesh(box.vertices, box.faces), pose)
+    assert float(geom.query(body[None]).min()) > 0  # no body vertex inside the cube
+    zeros = (torch.zeros(1, 143), torch.zeros(1, 2048))
+    _, info = grasp_pose_opt(bm, geom, target, *zeros, p0.detach(), GraspOptConfig(steps=(1, 1, 1)))
+    assert float(info["terms"]["colli_body"][0]) > 1.0
+    blind = GraspOptConfig(steps=(1, 1, 1), w_colli_body_o=0.0)
+    _, info0 = grasp_pose_opt(bm, geom, target, *zeros, p0.detach(), blind)
+    assert float(info0["terms"]["colli_body"][0]) < 0.05 * float(info["terms"]["colli_body"][0])
+    p, info1 = grasp_pose_opt(bm, geom, target, *zeros, p0.detach(), GraspOptConfig(steps=(80, 1, 1)))
+    assert float(info1["terms"]["colli_body"][0]) < 0.2 * float(info["terms"]["colli_body"][0])
+
+
+def test_object_points_in_body_search_restriction_is_exact():
+    """Searching only the vertices near the object surface gives the plain nearest-vertex term."""
+    g = torch.Generator().manual_seed(0)
+    verts = torch.rand(3, 400, 3, generator=g)
+    normals = torch.nn.functional.normalize(torch.randn(3, 400, 3, generator=g), dim=-1)
+    obj = 0.3 + 0.2 * torch.rand(3, 64, 3, generator=g)
+    centre = obj.mean(1, keepdim=True)
+    sdf = (verts - centre).norm(dim=-1) - 0.1  # a sphere-ish stand-in: any lower bound of the distance works
+    sdf = torch.minimum(sdf, torch.cdist(verts, obj).min(-1).values)
+    ref = L.object_point_collision_loss(obj, verts, normals, 0.0, radius=0.15)
+    got = L.object_points_in_body_loss(obj, verts, normals, sdf, radius=0.15)
+    assert float(ref.sum()) > 0
+    assert torch.allclose(got, ref, atol=1e-6)

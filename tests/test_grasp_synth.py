@@ -43,3 +43,33 @@ def test_split_is_deterministic_by_object():
     ids = [f"obj{i}" for i in range(200)]
     val = sum(object_split(i) == "val" for i in ids)
     assert 10 < val < 60
+
+
+def test_head_turns_towards_the_grasped_object(box_batch):
+    """The gaze term: in every accepted grasp the face direction is within 45 deg of the eyes-to-object
+    line (without it the synthesizer's heads looked 65-70 deg away, straight ahead or down)."""
+    from saga.body.model import BodyParams, default_body
+
+    s = box_batch
+    bm = default_body()
+    p = BodyParams.from_numpy({k[5:]: v for k, v in s.items() if k.startswith("body/")})
+    with torch.no_grad():
+        P = bm(p).bone_poses
+    head, eyes = bm.joint_index("head"), [bm.joint_index(f"eye.{k}") for k in "LR"]
+    eye = 0.5 * (P[:, eyes[0], :3, 3] + P[:, eyes[1], :3, 3])
+    centre = torch.as_tensor(s["placement"][:, :3, 3])  # the box is centred on its origin
+    d = torch.nn.functional.normalize(centre - eye, dim=-1)
+    ang = torch.rad2deg(torch.arccos((torch.nn.functional.normalize(P[:, head, :3, 2], dim=-1) * d).sum(-1)))
+    assert (ang < 45).all(), ang
+
+
+def test_gaze_loss_is_a_hinge_outside_the_cone():
+    from saga.grasp import losses as L
+
+    eye = torch.zeros(3, 3)
+    target = torch.tensor([[0.0, 1.0, 0.0]] * 3)
+    fwd = torch.tensor([[0.0, 1.0, 0.1], [0.0, 1.0, 1.0], [1.0, 0.0, 0.0]], requires_grad=True)
+    g = L.gaze_loss(fwd, eye, target, cone_deg=15.0)
+    assert float(g[0]) == 0.0 and 0.0 < float(g[1]) < float(g[2])
+    g.sum().backward()
+    assert float(fwd.grad[1, 1]) < 0  # turning towards +y lowers the loss

@@ -202,6 +202,16 @@ def test_cli_train_grasp_writes_weights_curve_and_resumes(tmp_path):
     assert [h["epoch"] for h in hist] == [1, 2] and "val_marker_err_cm" in hist[-1]
     assert load_weights(out / "wholegrasp.pt").config.kind == "wholegrasp"
     assert main(["train", "grasp", "--data", str(tmp_path / "nope"), "--out", str(out)]) == 2
+    # fine-tuning: --init starts from trained weights (the decoder bias is not reset to the data mean)
+    tuned = tmp_path / "tuned"
+    start = load_weights(out / "wholegrasp.pt")
+    assert main(["train", "grasp", "--data", str(data), "--out", str(tuned), "--epochs", "1", "--val-fraction",
+                 "0.25", "--init", str(out / "wholegrasp.pt"), "--lr", "0"]) == 0
+    end = load_weights(tuned / "wholegrasp.pt")
+    assert torch.equal(end.dec_markers.bias, start.dec_markers.bias)  # lr 0: nothing moved, nothing reset
+    assert json.loads((tuned / "wholegrasp.json").read_text())["init"].endswith("wholegrasp.pt")
+    assert main(["train", "grasp", "--data", str(data), "--out", str(tmp_path / "g"), "--model", "single",
+                 "--init", str(out / "wholegrasp.pt")]) == 2  # wrong kind
 
 
 def test_marker_apd_and_sample_eval():

@@ -370,6 +370,24 @@ class BodyModel(torch.nn.Module):
         A = (Wv @ T[:, :, :3, :].permute(1, 0, 2, 3).reshape(J, B * 12)).reshape(-1, B, 3, 4)
         return _ApplyBlended.apply(A, rest_v)
 
+    @torch.no_grad()
+    def rest_normals(self, coeffs: torch.Tensor, vertex_ids: torch.Tensor) -> torch.Tensor:
+        """(B, K) blend coefficients -> rest-pose unit vertex normals (B, Vs, 3) of a subset
+        (computed on the whole rest mesh, which a subset alone does not define)."""
+        from saga.geometry import vertex_normals
+
+        return vertex_normals(self.rest_vertices(coeffs), self.faces)[:, vertex_ids]
+
+    @torch.no_grad()
+    def skin_normals(self, T: torch.Tensor, rest_n: torch.Tensor, vertex_ids: Optional[torch.Tensor]) -> torch.Tensor:
+        """Rest normals (B, Vs, 3) carried by the blended rotations of (B, J, 4, 4) skinning transforms
+        -> posed unit normals (B, Vs, 3). Linear blend skinning's normal approximation (no mesh needed)."""
+        Wv = self.skin_weights if vertex_ids is None else self._rows(vertex_ids)[2]
+        B, J = T.shape[:2]
+        A = (Wv @ T[:, :, :3, :3].permute(1, 0, 2, 3).reshape(J, B * 9)).reshape(-1, B, 3, 3)
+        n = torch.einsum("vbij,bvj->bvi", A, rest_n)
+        return n / n.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+
     # --- forward ---------------------------------------------------------------
     def forward(self, params: BodyParams, vertex_ids: Optional[torch.Tensor] = None,
                 marker_ids: Optional[torch.Tensor] = None, full: bool = False, shape: Optional[dict] = None

@@ -6,6 +6,7 @@ the nearest point of Y as in the paper. Units: metres.
 """
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 from saga.geometry import nearest, vertex_normals  # noqa: F401 (re-exported for the losses)
@@ -55,19 +56,64 @@ def hand_collision_loss(sdf_values: torch.Tensor, sigma: float = 0.0) -> torch.T
     return torch.relu(-sdf_values - sigma).sum(1)
 
 
+def body_clearance_loss(sdf_values: torch.Tensor, margin: float = 0.01) -> torch.Tensor:
+    """sum_v max(margin - S(v, O), 0): body vertices (not the grasping hand) kept `margin` m outside
+    the object. (B, N) object signed distance -> (B,). Not in the paper (GRAB's grasps rarely put the
+    torso or the free arm through the object; sampled markers sometimes do)."""
+    return torch.relu(margin - sdf_values).sum(1)
+
+
 def object_point_collision_loss(obj_points: torch.Tensor, hand_verts: torch.Tensor, hand_normals: torch.Tensor,
-                                sigma: float = 0.0) -> torch.Tensor:
+                                sigma: float = 0.0, radius: float = 0.02) -> torch.Tensor:
     """Second term of Eq. 6: sum_o max(-S(o, V_h), sigma_o) - sigma_o.
 
     S(o, V_h) = (o - v) . n_v for the nearest hand vertex v with outward normal n_v:
     object points inside the hand surface get a negative value. (B, O, 3), (B, H, 3), (B, H, 3).
+    Only points within `radius` of their nearest vertex count (the sign means little farther away;
+    a sparse body subset needs a larger radius to see an object deep inside the torso).
     """
     _, idx = nearest(obj_points, hand_verts)
     v = torch.gather(hand_verts, 1, idx[..., None].expand(-1, -1, 3))
     n = torch.gather(hand_normals, 1, idx[..., None].expand(-1, -1, 3))
     s = ((obj_points - v) * n).sum(-1)
-    near = (obj_points - v).norm(dim=-1) < 0.02  # the sign is meaningless far from the hand
+    near = (obj_points - v).norm(dim=-1) < radius
     return (torch.relu(-s - sigma) * near).sum(1)
+
+
+def object_points_in_body_loss(obj_points: torch.Tensor, verts: torch.Tensor, normals: torch.Tensor,
+                               vert_sdf: torch.Tensor, radius: float = 0.15) -> torch.Tensor:
+    """object_point_collision_loss for a sparse body subset, searching only the vertices whose
+    object signed distance `vert_sdf` (B, V) is below `radius`: a vertex within `radius` of an object
+    point is within `radius` of the surface, so the pairs that count are the same, and usually only
+    an arm or nothing is that close. (B, O, 3), (B, V, 3), (B, V, 3) -> (B,)."""
+    from scipy.spatial import cKDTree
+
+    B, O, _ = obj_points.shape
+    idx = torch.zeros(B, O, dtype=torch.long, device=obj_points.device)
+    valid = torch.zeros(B, O, dtype=torch.bool, device=obj_points.device)
+    with torch.no_grad():
+        close = vert_sdf < radius
+        for b in range(B):
+            cand = torch.nonzero(close[b]).flatten()
+            if cand.numel() == 0:
+                continue
+            d, j = cKDTree(verts[b, cand].detach().cpu().double().numpy()).query(
+                obj_points[b].detach().cpu().double().numpy(), distance_upper_bound=radius)
+            ok = torch.from_numpy(np.isfinite(d)).to(obj_points.device)
+            j = torch.from_numpy(np.minimum(j, cand.numel() - 1).astype(np.int64)).to(obj_points.device)
+            idx[b], valid[b] = cand[j], ok
+    v = torch.gather(verts, 1, idx[..., None].expand(-1, -1, 3))
+    n = torch.gather(normals, 1, idx[..., None].expand(-1, -1, 3))
+    s = ((obj_points - v) * n).sum(-1)
+    return (torch.relu(-s) * valid).sum(1)
+
+
+def gaze_loss(head_forward: torch.Tensor, eye: torch.Tensor, target: torch.Tensor, cone_deg: float = 15.0) -> torch.Tensor:
+    """Hinge on the angle between the face direction and the eyes-to-target direction: zero inside a
+    cone of `cone_deg`, then 1 - cos. head_forward, eye, target (B, 3) -> (B,)."""
+    f = torch.nn.functional.normalize(head_forward, dim=-1)
+    d = torch.nn.functional.normalize(target - eye, dim=-1)
+    return torch.relu(float(np.cos(np.radians(cone_deg))) - (f * d).sum(-1))
 
 
 def near_subset(points: torch.Tensor, anchor: torch.Tensor, k: int) -> torch.Tensor:

@@ -1,16 +1,18 @@
 """GraspPose-Opt (SAGA Sec. 3.1, Eq. 3-6, appendix Alg. WholeGrasp-Opt), batched.
 
 Three Adam stages, global to local:
-  1. transl, global_orient          -> E_fit + E_cont^g + support   (300 steps, lr 0.016)
-  2. + phenotype, body_pose         -> E_fit + E_cont^g + support   (400 steps, lr 0.012)
-  3. body_pose, hands, eyes         -> E_fit + E_colli + E_cont^o + E_cont^g (+ support) (500, 0.008)
+  1. transl, global_orient          -> E_fit + E_cont^g + support + body   (300 steps, lr 0.016)
+  2. + phenotype, body_pose         -> E_fit + E_cont^g + support + body   (400 steps, lr 0.012)
+  3. body_pose, hands, eyes         -> E_fit + E_colli + E_cont^o + E_cont^g (+ support, body) (500, 0.008)
 Default weights are the appendix's {alpha_cont^o, alpha_cont^m, alpha_colli^O, alpha_colli^B,
 alpha_theta} = {15, 15, 100, 200, 0.0005}. Anny is in metres like SMPL-X, so the weights
 carry over unscaled; alpha_theta multiplies |theta|^2 of Anny's local-bone axis-angles
 (SMPL-X's is on VPoser's latent; the learned body prior, when `saga.body.priors` exists,
 is added with `w_prior`). The hand synergy space replaces MANO's PCA: hands are
 optimized as axis-angles inside box limits (`hand_limit_loss`). Unlike the paper, the ground
-and support terms act from stage 1 (our sampled markers are less exact about the feet than GRAB's).
+and support terms act from stage 1 (our sampled markers are less exact about the feet than GRAB's),
+and a body term (object points inside the rest of the body, `w_colli_body_o`) frees objects that
+sampled markers put inside the torso or the free arm, where the hand-only E_colli sees nothing.
 Per sample: the best iterate (lowest stage objective) is kept and a sample stops once
 its objective has not improved by `tol` for `patience` steps.
 """
@@ -77,8 +79,18 @@ class GraspOptConfig:
     heuristic_threshold: float = 0.7  # C_h above which a hand vertex is pulled to the object (paper: 0.7)
     heuristic_radius: float = 0.02  # m, only vertices already this close (paper: 2 cm)
     w_theta: float = 0.0005  # alpha_theta
-    w_ground: float = 1.0  # alpha_cont (feet heights), per sole vertex (mean over soles x 100)
+    w_ground: float = 10.0  # alpha_cont (feet heights; the paper gives no value), x mean |h| over soles x 100: at 1 the
+    # feet floated off the ground in 8-11 of 16 VAE samples (master chef can, bowl), at 10 in 0-1
     w_support: float = 200.0  # body vertices inside the support box (not in the paper)
+    # not in the paper (GRAB's grasps rarely put the torso or the free arm through the object; sampled
+    # markers sometimes do, and the hand-only terms cannot see a bottle inside the belly):
+    # body vertices (all but the right hand) kept body_margin outside the object: off by default, the
+    # object-points term below already frees the body, and this one cost contact (bottle: 0.94 -> 0.75)
+    w_colli_body: float = 0.0
+    body_margin: float = 0.01  # m
+    w_colli_body_o: float = 100.0  # object points inside the body (alpha_colli^O's weight), `body_points` of them
+    body_points: int = 256
+    body_radius: float = 0.15  # m, nearest-vertex sign test range (the body subset is ~3 cm apart)
     w_prior: float = 0.0005  # learned body-pose prior nll, when available
     w_hand_limit: float = 1.0
     sigma_b: float = 0.001  # m, tolerated hand-in-object depth
@@ -164,7 +176,7 @@ class Evaluator:
         bm = self.bm
         if self._cache is None:
             out = bm(p, vertex_ids=self.ids)
-            v, poses = out.vertices, out.bone_poses
+            v, poses, T = out.vertices, out.bone_poses, out.bone_transforms
         else:
             from anny.utils import kinematics
 
@@ -174,6 +186,7 @@ class Evaluator:
             T, poses = kinematics.forward_kinematic((m.kinematic_chain_levels, m.kinematic_chain_indices),
                                                     rest, D, "local-bone", m.reference_bone_orientations)
             v = bm.skin(T, rv, self.ids)
+        self.last_transforms = T  # (B, J, 4, 4): for normals of the evaluated vertices
         return dict(zip(self.names, torch.split(v, self.sizes, dim=1))), poses
 
 
@@ -208,8 +221,9 @@ _DEBUG = bool(__import__("os").environ.get("GRASP_DEBUG"))
 
 
 def run_stage(p: BodyParams, names: list[str], steps: int, lr: float, objective, patience: int, tol: float,
-              log: Optional[list] = None) -> BodyParams:
-    """Adam on the named fields of p minimizing objective(p) -> (B,); returns the best iterate."""
+              log: Optional[list] = None, grad_masks: Optional[dict] = None) -> BodyParams:
+    """Adam on the named fields of p minimizing objective(p) -> (B,); returns the best iterate.
+    grad_masks: {name: tensor broadcastable to the field} freezing parts of a field (e.g. some bones)."""
     p = p.detach()
     p.requires_grad_(names)
     opt = torch.optim.Adam([getattr(p, n) for n in names], lr=lr)
@@ -232,6 +246,8 @@ def run_stage(p: BodyParams, names: list[str], steps: int, lr: float, objective,
                 active = active & ~bad
                 if _DEBUG:
                     print("non-finite grad", n, it, bad.nonzero().flatten().tolist(), loss.detach()[bad].tolist())
+            if grad_masks and n in grad_masks:
+                gr.mul_(grad_masks[n])
         opt.step()
         sched.step()
         tr.restore_frozen(p, active)
@@ -287,7 +303,28 @@ def grasp_pose_opt(bm: BodyModel, obj: ObjectGeometry, target_markers: torch.Ten
         # fitted to markers alone floats or stands in the support when the sampled markers do,
         # and stage 3 (pose and hands only) could then fix that only by bending the legs
         out, _ = ev(p)
-        return fit(p, out) + cfg.w_ground * ground(out) + cfg.w_support * support(out)
+        return (fit(p, out) + cfg.w_ground * ground(out) + cfg.w_support * support(out)
+                + body_colli(out))
+
+    body_ids = parts.body.to(dev)
+    n_o = obj.points.shape[1]
+    obj_sub = obj.points[:, torch.linspace(0, n_o - 1, min(cfg.body_points, n_o), device=dev).long()]
+    rest_n = {}
+
+    def body_colli(out):
+        e = torch.zeros(B, device=dev)
+        if not (cfg.w_colli_body or cfg.w_colli_body_o):
+            return e
+        sd = obj.query(out["body"])
+        if cfg.w_colli_body:
+            e = e + cfg.w_colli_body * L.body_clearance_loss(sd, cfg.body_margin)
+        if cfg.w_colli_body_o:
+            if "n" not in rest_n:  # the phenotype moves little after stage 1; normals are detached anyway
+                rest_n["n"] = bm.rest_normals(bm.blend_coeffs(init.phenotype.detach()), body_ids)
+            n = bm.skin_normals(ev.last_transforms.detach(), rest_n["n"], body_ids)
+            e = e + cfg.w_colli_body_o * L.object_points_in_body_loss(obj_sub, out["body"], n, sd.detach(),
+                                                                      cfg.body_radius)
+        return e
 
     def ground(out):
         return 100.0 * L.ground_contact_loss(out["soles"]) / out["soles"].shape[1]
@@ -303,6 +340,7 @@ def grasp_pose_opt(bm: BodyModel, obj: ObjectGeometry, target_markers: torch.Ten
         terms = full_terms(p, out)
         return (fit(p, out) + terms["cont"] + cfg.w_colli_b * terms["colli_b"] + cfg.w_colli_o * terms["colli_o"]
                 + cfg.w_ground * terms["ground"] + cfg.w_support * terms["support"]
+                + terms["colli_body"]
                 + cfg.w_hand_limit * (hand_limit_loss(p.right_hand) + hand_limit_loss(p.left_hand)))
 
     def full_terms(p, out):
@@ -321,6 +359,7 @@ def grasp_pose_opt(bm: BodyModel, obj: ObjectGeometry, target_markers: torch.Ten
             "colli_o": L.object_point_collision_loss(obj.points, hand, normals.detach(), cfg.sigma_o),
             "ground": ground(out),
             "support": support(out),
+            "colli_body": body_colli(out),
         }
         return t
 

@@ -44,6 +44,8 @@ _BONE_W = torch.tensor([
     0.6 if b.startswith(("spine", "neck", "head")) else 1.0
     for b in BODY_BONES])
 
+_NECK_MASK = torch.tensor([1.0 if b.startswith(("neck", "head")) else 0.0 for b in BODY_BONES])
+
 
 @dataclass
 class SynthConfig:
@@ -59,6 +61,13 @@ class SynthConfig:
     # surface with a linear term (the squared one fades near contact and left pads 1-3 cm off)
     close_wrist_weight: float = 100.0
     part_gap_weight: float = 800.0
+    # after the IK the neck and head alone turn the face towards the object (an egocentric camera
+    # sees what is grasped; the arm chain does not move): a hinge on the angle between the face
+    # direction and the eyes-to-object line, free inside the cone
+    gaze_weight: float = 20.0
+    gaze_cone_deg: float = 15.0
+    gaze_steps: int = 60
+    gaze_lr: float = 0.03
     device: str = "cpu"
 
 
@@ -328,7 +337,7 @@ def synthesize_batch(bm: BodyModel, gobj: GraspObject, poses: np.ndarray, suppor
         t["feet"] = sum(300.0 * sol[:, side == s, 2].min(1).values.abs() for s in (0, 1))
         com = out["body"].mean(1)
         t["com"] = 300.0 * L.com_support_loss(com[:, :2], sol[..., :2], radius=0.06)
-        t["body_obj"] = 300.0 * torch.relu(0.01 - geom.query(out["body"])).sum(1)
+        t["body_obj"] = 300.0 * L.body_clearance_loss(geom.query(out["body"]), 0.01)
         if geom.support_lo is not None:
             t["support"] = 300.0 * L.support_collision_loss(allv, geom.support_lo, geom.support_hi, margin=0.005)
         t["posture"] = posture(p)
@@ -339,6 +348,13 @@ def synthesize_batch(bm: BodyModel, gobj: GraspObject, poses: np.ndarray, suppor
     def wrist_err(poses_):
         W = poses_[:, wrist_j]
         return (W[:, :3, 3] - tw_t).norm(dim=-1), (W[:, :3, :3] - Rw_t).square().sum((1, 2))
+
+    head_j, eye_j = bm.joint_index("head"), [bm.joint_index(f"eye.{s}") for s in "LR"]
+    obj_centre = geom.points.mean(1)  # (B, 3)
+
+    def gaze(P):
+        eye = 0.5 * (P[:, eye_j[0], :3, 3] + P[:, eye_j[1], :3, 3])
+        return L.gaze_loss(P[:, head_j, :3, 2], eye, obj_centre, cfg.gaze_cone_deg)  # head +z = face
 
     def e_ik(p, terms=None):
         out, P = ev(p)
@@ -351,6 +367,13 @@ def synthesize_batch(bm: BodyModel, gobj: GraspObject, poses: np.ndarray, suppor
         return sum(t.values())
 
     p = run_stage(init, ["transl", "global_orient", "body_pose"], cfg.ik_steps, cfg.ik_lr, e_ik, cfg.patience, 1e-4)
+    if cfg.gaze_weight > 0 and cfg.gaze_steps > 0:
+        def e_gaze(p):
+            _, P = ev(p)
+            return cfg.gaze_weight * gaze(P) + posture(p)
+
+        p = run_stage(p, ["body_pose"], cfg.gaze_steps, cfg.gaze_lr, e_gaze, cfg.patience, 1e-4,
+                      grad_masks={"body_pose": _NECK_MASK.to(dev)[None, :, None]})
     anchor_body = p.body_pose.detach().clone()
     p.right_hand = hand0.clone()
     for b, c in enumerate(cands):
@@ -381,8 +404,10 @@ def synthesize_batch(bm: BodyModel, gobj: GraspObject, poses: np.ndarray, suppor
         e = e + 10.0 * hand_limit_loss(p.right_hand)
         return e
 
+    # the neck and head keep the gaze stage's pose (the posture term would turn the face back)
+    keep_neck = {"body_pose": (1.0 - _NECK_MASK.to(dev))[None, :, None]} if cfg.gaze_weight > 0 else None
     p = run_stage(p, ["right_hand", "body_pose", "transl", "global_orient"], cfg.close_steps, cfg.close_lr, e_close,
-                  cfg.patience, 1e-4)
+                  cfg.patience, 1e-4, grad_masks=keep_neck)
     ev.unfreeze()
     with torch.no_grad():
         out, P = ev(p)

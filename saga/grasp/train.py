@@ -196,18 +196,21 @@ def train(model: WholeGraspVAE, data: GraspTensors, epochs: int, *, val: Optiona
           batch_size: int = 16, lr: float = 5e-4, weights: LossWeights | None = None, device="cpu", seed: int = 0,
           optimizer: Optional[torch.optim.Optimizer] = None, start_epoch: int = 0, history: Optional[list] = None,
           on_epoch_end: Optional[Callable[[int, WholeGraspVAE, torch.optim.Optimizer, list], None]] = None,
-          progress: Optional[Callable] = None, max_steps: Optional[int] = None, time_limit_s: Optional[float] = None):
+          progress: Optional[Callable] = None, max_steps: Optional[int] = None, time_limit_s: Optional[float] = None,
+          init_output: bool = True):
     """Train for epochs start_epoch+1 .. epochs (1-based, lambda_KL = 0.005 * epoch).
 
     progress: a tqdm-like factory `progress(total=, initial=, desc=)` or None.
     on_epoch_end(epoch, model, optimizer, history) is where the caller checkpoints.
     history: list of per-epoch dicts (train means, and val_* when val is given); returned.
     time_limit_s stops after the epoch during which the limit is passed.
+    init_output: on a fresh run (start_epoch 0) start the marker decoder at the data's mean grasp;
+    False when fine-tuning trained weights.
     """
     weights = weights or LossWeights()
     device = torch.device(device)
     model.to(device).train()
-    if start_epoch == 0:
+    if start_epoch == 0 and init_output:
         model.init_from_data(data.markers.to(device))
     optimizer = optimizer or torch.optim.Adam(model.parameters(), lr=lr)
     history = list(history or [])
