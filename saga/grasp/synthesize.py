@@ -61,7 +61,7 @@ class SynthConfig:
     # surface with a linear term (the squared one fades near contact and left pads 1-3 cm off)
     close_wrist_weight: float = 100.0
     part_gap_weight: float = 800.0
-    # after the IK the neck and head alone turn the face towards the object (an egocentric camera
+    # after the grasp the neck and head alone turn the face towards the object (an egocentric camera
     # sees what is grasped; the arm chain does not move): a hinge on the angle between the face
     # direction and the eyes-to-object line, free inside the cone
     gaze_weight: float = 20.0
@@ -367,13 +367,6 @@ def synthesize_batch(bm: BodyModel, gobj: GraspObject, poses: np.ndarray, suppor
         return sum(t.values())
 
     p = run_stage(init, ["transl", "global_orient", "body_pose"], cfg.ik_steps, cfg.ik_lr, e_ik, cfg.patience, 1e-4)
-    if cfg.gaze_weight > 0 and cfg.gaze_steps > 0:
-        def e_gaze(p):
-            _, P = ev(p)
-            return cfg.gaze_weight * gaze(P) + posture(p)
-
-        p = run_stage(p, ["body_pose"], cfg.gaze_steps, cfg.gaze_lr, e_gaze, cfg.patience, 1e-4,
-                      grad_masks={"body_pose": _NECK_MASK.to(dev)[None, :, None]})
     anchor_body = p.body_pose.detach().clone()
     p.right_hand = hand0.clone()
     for b, c in enumerate(cands):
@@ -404,10 +397,16 @@ def synthesize_batch(bm: BodyModel, gobj: GraspObject, poses: np.ndarray, suppor
         e = e + 10.0 * hand_limit_loss(p.right_hand)
         return e
 
-    # the neck and head keep the gaze stage's pose (the posture term would turn the face back)
-    keep_neck = {"body_pose": (1.0 - _NECK_MASK.to(dev))[None, :, None]} if cfg.gaze_weight > 0 else None
     p = run_stage(p, ["right_hand", "body_pose", "transl", "global_orient"], cfg.close_steps, cfg.close_lr, e_close,
-                  cfg.patience, 1e-4, grad_masks=keep_neck)
+                  cfg.patience, 1e-4)
+    if cfg.gaze_weight > 0 and cfg.gaze_steps > 0:
+        # last, so the grasp is as without it: the neck and head are on no path to the hand
+        def e_gaze(p):
+            out, P = ev(p)  # the head keeps clear of the object as in `common`
+            return cfg.gaze_weight * gaze(P) + posture(p) + 300.0 * L.body_clearance_loss(geom.query(out["body"]), 0.01)
+
+        p = run_stage(p, ["body_pose"], cfg.gaze_steps, cfg.gaze_lr, e_gaze, cfg.patience, 1e-4,
+                      grad_masks={"body_pose": _NECK_MASK.to(dev)[None, :, None]})
     ev.unfreeze()
     with torch.no_grad():
         out, P = ev(p)
