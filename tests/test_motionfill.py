@@ -230,3 +230,20 @@ def test_shipped_weights(windows):
     spread = (out["markers"][:, T // 2] - out["markers"][:, T // 2].mean(0)).norm(dim=-1).mean()
     assert spread > 1e-3
     assert (out["markers"][..., 2] > -0.3).all() and (out["markers"][..., 2] < 2.5).all()
+
+
+def test_cli_train_motion_kl_weight(windows, tmp_path):
+    """`synth train motion --kl` sets lambda_KL in the trained model's config (a 1-epoch run)."""
+    import numpy as np
+
+    from synth.cli import main
+
+    m, c = windows
+    d = tmp_path / "win"
+    d.mkdir()
+    np.savez(d / "windows_00000.npz", markers=m.numpy(), foot_contact=c.numpy())
+    out = tmp_path / "run"
+    argv = ["train", "motion", "--data", str(d), "--out", str(out), "--epochs", "1,1,1,1",
+            "--minutes", "1,1,1,1", "--no-mirror", "--kl", "7.5"]
+    assert main(argv) == 0
+    assert MotionFill.load(out / "motionfill.pt").config.loss_weights["kl"] == 7.5
