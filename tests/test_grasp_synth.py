@@ -45,9 +45,10 @@ def test_split_is_deterministic_by_object():
     assert 10 < val < 60
 
 
-def test_head_turns_towards_the_grasped_object(box_batch):
-    """The gaze term: in every accepted grasp the face direction is within 45 deg of the eyes-to-object
-    line (without it the synthesizer's heads looked 65-70 deg away, straight ahead or down)."""
+def test_head_turns_to_the_object_and_the_free_arm_hangs(box_batch):
+    """The final stage: in every accepted grasp the face direction is within 30 deg of the eyes-to-object
+    line and the left upper arm within 30 deg of hanging (without it: faces 65-70 deg away, straight
+    ahead or down, and the free arm 20-40 deg out on average, up to 72)."""
     from saga.body.model import BodyParams, default_body
 
     s = box_batch
@@ -60,7 +61,10 @@ def test_head_turns_towards_the_grasped_object(box_batch):
     centre = torch.as_tensor(s["placement"][:, :3, 3])  # the box is centred on its origin
     d = torch.nn.functional.normalize(centre - eye, dim=-1)
     ang = torch.rad2deg(torch.arccos((torch.nn.functional.normalize(P[:, head, :3, 2], dim=-1) * d).sum(-1)))
-    assert (ang < 45).all(), ang
+    assert (ang < 30).all(), ang
+    arm = P[:, bm.joint_index("lowerarm01.L"), :3, 3] - P[:, bm.joint_index("upperarm01.L"), :3, 3]
+    arm_ang = torch.rad2deg(torch.arccos(-torch.nn.functional.normalize(arm, dim=-1)[:, 2]))
+    assert (arm_ang < 30).all(), arm_ang
 
 
 def test_gaze_loss_is_a_hinge_outside_the_cone():

@@ -45,6 +45,8 @@ _BONE_W = torch.tensor([
     for b in BODY_BONES])
 
 _NECK_MASK = torch.tensor([1.0 if b.startswith(("neck", "head")) else 0.0 for b in BODY_BONES])
+_LEFT_ARM_MASK = torch.tensor([1.0 if b.endswith(".L") and b.startswith(("clavicle", "shoulder", "upperarm", "lowerarm",
+                                                                          "wrist")) else 0.0 for b in BODY_BONES])
 
 
 @dataclass
@@ -66,8 +68,12 @@ class SynthConfig:
     # direction and the eyes-to-object line, free inside the cone
     gaze_weight: float = 20.0
     gaze_cone_deg: float = 15.0
-    gaze_steps: int = 60
-    gaze_lr: float = 0.03
+    # in the same final stage the free (left) arm hangs: its upper arm within the cone of straight
+    # down (the posture prior alone leaves Anny's A-pose, 45 deg out, and balance lifts it further)
+    free_arm_weight: float = 20.0
+    free_arm_cone_deg: float = 20.0
+    finish_steps: int = 60
+    finish_lr: float = 0.03
     device: str = "cpu"
 
 
@@ -352,6 +358,13 @@ def synthesize_batch(bm: BodyModel, gobj: GraspObject, poses: np.ndarray, suppor
     head_j, eye_j = bm.joint_index("head"), [bm.joint_index(f"eye.{s}") for s in "LR"]
     obj_centre = geom.points.mean(1)  # (B, 3)
 
+    shoulder_j, elbow_j = bm.joint_index("upperarm01.L"), bm.joint_index("lowerarm01.L")
+    down = torch.tensor([0.0, 0.0, -1.0], device=dev)
+
+    def free_arm(P):
+        arm = torch.nn.functional.normalize(P[:, elbow_j, :3, 3] - P[:, shoulder_j, :3, 3], dim=-1)
+        return torch.relu(float(np.cos(np.radians(cfg.free_arm_cone_deg))) - arm @ down)
+
     def gaze(P):
         eye = 0.5 * (P[:, eye_j[0], :3, 3] + P[:, eye_j[1], :3, 3])
         return L.gaze_loss(P[:, head_j, :3, 2], eye, obj_centre, cfg.gaze_cone_deg)  # head +z = face
@@ -399,14 +412,19 @@ def synthesize_batch(bm: BodyModel, gobj: GraspObject, poses: np.ndarray, suppor
 
     p = run_stage(p, ["right_hand", "body_pose", "transl", "global_orient"], cfg.close_steps, cfg.close_lr, e_close,
                   cfg.patience, 1e-4)
-    if cfg.gaze_weight > 0 and cfg.gaze_steps > 0:
-        # last, so the grasp is as without it: the neck and head are on no path to the hand
-        def e_gaze(p):
-            out, P = ev(p)  # the head keeps clear of the object as in `common`
-            return cfg.gaze_weight * gaze(P) + posture(p) + 300.0 * L.body_clearance_loss(geom.query(out["body"]), 0.01)
+    mask = cfg.gaze_weight * _NECK_MASK + cfg.free_arm_weight * _LEFT_ARM_MASK
+    if cfg.finish_steps > 0 and bool(mask.any()):
+        # last, so the grasp is as without it: the neck, head and left arm are on no path to the right hand
+        def e_finish(p):
+            out, P = ev(p)  # clear of the object, the support and the ground as in `common`
+            e = cfg.gaze_weight * gaze(P) + cfg.free_arm_weight * free_arm(P) + posture(p)
+            e = e + 300.0 * L.body_clearance_loss(geom.query(out["body"]), 0.01) + 1000.0 * L.below_ground_loss(out["body"])
+            if geom.support_lo is not None:
+                e = e + 300.0 * L.support_collision_loss(out["body"], geom.support_lo, geom.support_hi, margin=0.005)
+            return e
 
-        p = run_stage(p, ["body_pose"], cfg.gaze_steps, cfg.gaze_lr, e_gaze, cfg.patience, 1e-4,
-                      grad_masks={"body_pose": _NECK_MASK.to(dev)[None, :, None]})
+        p = run_stage(p, ["body_pose"], cfg.finish_steps, cfg.finish_lr, e_finish, cfg.patience, 1e-4,
+                      grad_masks={"body_pose": (mask > 0).float().to(dev)[None, :, None]})
     ev.unfreeze()
     with torch.no_grad():
         out, P = ev(p)
