@@ -133,8 +133,9 @@ class Renderer:
     own (width, height). vertex_colors: mesh name -> (V, 3) linear RGB overriding that
     mesh's material (used for contact-map views). hide_head: camera name -> radius (m):
     for that (egocentric) camera, body triangles with a vertex closer than the radius to
-    the camera centre are dropped (made degenerate), so it does not see the inside of the
-    head; default {"first": 0.15}. Labels of that camera follow the same geometry.
+    the camera centre are dropped (made degenerate), and so are the body triangles facing away
+    from it, so it does not see the inside of the head, neck or chest; default {"first": 0.15}.
+    Labels of that camera follow the same geometry.
     """
 
     def __init__(self, scene: AnimatedScene, resolution: tuple[int, int] = (320, 240), spp: int = 16,
@@ -314,8 +315,14 @@ class Renderer:
                 continue
             F = np.asarray(tr.mesh.faces)
             if want:
-                near = np.linalg.norm(tr.mesh.world_vertices(self.frame) - eye, axis=1) < self.hide_head[want]
-                F = np.where(near[F].any(1, keepdims=True), 0, F)  # degenerate triangles are never hit
+                V = tr.mesh.world_vertices(self.frame)
+                near = np.linalg.norm(V - eye, axis=1) < self.hide_head[want]
+                # and every triangle facing away from the camera: from inside the head (a camera at the
+                # eyes looking steeply down) the rays otherwise meet the unlit inside of the neck and
+                # chest; from outside a closed mesh back faces are hidden anyway
+                v0, v1, v2 = (V[F[:, k]] for k in range(3))
+                back = np.einsum("fi,fi->f", np.cross(v1 - v0, v2 - v0), (v0 + v1 + v2) / 3.0 - eye) > 0
+                F = np.where((near[F].any(1) | back)[:, None], 0, F)  # degenerate triangles are never hit
             self.params[f"{tr.key}.faces"] = self._ubuf(F)
             # Mitsuba rebuilds a mesh's BVH only when its vertex_positions change
             self.params[f"{tr.key}.vertex_positions"] = self._fbuf(tr.mesh.world_vertices(self.frame))

@@ -220,6 +220,19 @@ def test_egocentric_camera_hides_the_head():
             == SEGMENT_IDS["body"]
 
 
+def test_egocentric_camera_culls_back_faces_inside_the_body():
+    """Beyond the head radius, a camera inside the body still sees through it: the body triangles
+    facing away from the camera (the inside of the capsule) are dropped for that camera only."""
+    s = toy_scene(1, W, H)
+    eye = (BODY_XY[0], BODY_XY[1], 1.2)  # deep inside the capsule
+    s.cameras[0].world_to_cam = look_at(eye, BALL_CENTER)[None]
+    r = Renderer(s, resolution=(W, H), spp=1, hide_head={"first": 0.01})  # the radius culls nothing here
+    lab = r.labels("first")
+    assert SEGMENT_IDS["object"] in lab["segmentation"]
+    assert r.labels("third")["segmentation"][pixel_of(s, "third", (BODY_XY[0], BODY_XY[1] - 0.18, 1.3))[:2]] \
+        == SEGMENT_IDS["body"]  # the third camera still sees the whole body
+
+
 def test_scalar_fallback_matches_llvm_labels(monkeypatch):
     """If the llvm variant's probe fails, the renderer warns and falls back to scalar_rgb, whose
     (per-ray) label passes agree with the vectorised llvm ones."""
