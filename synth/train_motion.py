@@ -30,9 +30,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--restart", action="store_true", help="ignore an existing checkpoint.pt in --out")
-    p.add_argument("--kl", type=float, default=None,
-                   help="lambda_KL (default: the appendix's 1; our reconstruction terms are sums over frames "
-                        "and markers, so a larger value keeps more of the motion in the condition)")
+    p.add_argument("--kl", type=float, default=10.0,
+                   help="lambda_KL (default 10, the shipped weights'; the appendix's 1 left prior samples less "
+                        "accurate than the CNN-AE: our reconstruction terms are sums over frames and markers)")
 
 
 def _four(s: str, what: str) -> list[float]:
@@ -63,8 +63,7 @@ def run(args) -> int:
                       threads=args.threads)
     T = data["train"]["markers"].shape[1]
     mcfg = MotionFillConfig(frames=T)
-    if args.kl is not None:
-        mcfg.loss_weights["kl"] = float(args.kl)
+    mcfg.loss_weights["kl"] = float(args.kl)
     res = train(data, args.out, mcfg, cfg, stages=stages, resume=not args.restart,
                 log=lambda s: print(s, flush=True))
     print(f"weights: {res['weights']} (sha256 {res['record']['sha256'][:12]}...)")
