@@ -142,23 +142,29 @@ def test_grasp_pose_opt_recovers_perturbed_fit():
     assert torch.all(info["marker_err"] < 0.01), info["marker_err"]
 
 
+def _standing_body(group: str):
+    """Anny at rest standing on the ground -> (bm, parts, params, vertices of `group` (Vs, 3), markers (1, 143, 3))."""
+    from saga.body.model import BodyParams, default_body
+    from saga.grasp.parts import grasp_parts
+
+    bm, parts = default_body(), grasp_parts()
+    p0 = BodyParams.zeros(1)
+    p0.transl[:, 2] = bm.standing_height(p0.phenotype)
+    with torch.no_grad():
+        verts = bm(p0, vertex_ids=getattr(parts, group)).vertices[0]
+        target = bm(p0, marker_ids=parts.markers).markers
+    return bm, parts, p0, verts, target
+
+
 def test_grasp_pose_opt_heuristic_contact_replaces_mutual_term():
     """WholeGrasp-single's optimization: with hand_prior the contact term is E_cont^h (a hand
     resting 1 cm above a box gets a positive term), the contact inputs are ignored, and a prior of
     the wrong length is refused."""
     import trimesh
 
-    from saga.body.model import BodyParams, default_body
     from saga.grasp.optimize import GraspOptConfig, ObjectGeometry, grasp_pose_opt
-    from saga.grasp.parts import grasp_parts
 
-    bm = default_body()
-    parts = grasp_parts()
-    p0 = BodyParams.zeros(1)
-    p0.transl[:, 2] = bm.standing_height(p0.phenotype)
-    with torch.no_grad():
-        hand = bm(p0, vertex_ids=parts.rhand).vertices[0]
-        target = bm(p0, marker_ids=parts.markers).markers
+    bm, parts, p0, hand, target = _standing_body("rhand")
     box = trimesh.creation.box((0.2, 0.2, 0.2))
     pts, fi = trimesh.sample.sample_surface(box, 2048, seed=0)
     pose = np.eye(4)[None].copy()
@@ -184,17 +190,9 @@ def test_body_collision_sees_an_object_inside_the_torso():
     body off it."""
     import trimesh
 
-    from saga.body.model import BodyParams, default_body
     from saga.grasp.optimize import GraspOptConfig, ObjectGeometry, grasp_pose_opt
-    from saga.grasp.parts import grasp_parts
 
-    bm = default_body()
-    parts = grasp_parts()
-    p0 = BodyParams.zeros(1)
-    p0.transl[:, 2] = bm.standing_height(p0.phenotype)
-    with torch.no_grad():
-        body = bm(p0, vertex_ids=parts.body).vertices[0]
-        target = bm(p0, marker_ids=parts.markers).markers
+    bm, parts, p0, body, target = _standing_body("body")
     # a 4 cm cube at the centre of the torso's vertices around navel height
     z = float(body[:, 2].min() + 0.6 * (body[:, 2].max() - body[:, 2].min()))
     band = body[((body[:, 2] - z).abs() < 0.05) & (body[:, 0].abs() < 0.12)]  # the torso, not the arms
