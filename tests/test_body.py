@@ -138,3 +138,10 @@ def test_skinned_subset_normals_follow_the_posed_mesh(bm):
     cos = (n * ref).sum(-1)
     assert torch.allclose(n.norm(dim=-1), torch.ones_like(cos), atol=1e-5)
     assert float(cos.mean()) > 0.95 and float(cos.quantile(0.1)) > 0.85
+
+
+def test_empty_batch(bm):
+    """A batch of 0 bodies (a grasp shard with no accepted grasp) evaluates to empty arrays."""
+    ids = torch.arange(0, 500)
+    assert bm(BodyParams.zeros(0), vertex_ids=ids).vertices.shape == (0, 500, 3)
+    assert bm(BodyParams.zeros(0), full=True).vertices.shape[0] == 0

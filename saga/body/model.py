@@ -367,7 +367,7 @@ class BodyModel(torch.nn.Module):
         same few elementwise ops was 2x slower on CPU)."""
         Wv = self.skin_weights if vertex_ids is None else self._rows(vertex_ids)[2]
         B, J = T.shape[:2]
-        A = (Wv @ T[:, :, :3, :].permute(1, 0, 2, 3).reshape(J, B * 12)).reshape(-1, B, 3, 4)
+        A = (Wv @ T[:, :, :3, :].permute(1, 0, 2, 3).reshape(J, B * 12)).reshape(Wv.shape[0], B, 3, 4)
         return _ApplyBlended.apply(A, rest_v)
 
     @torch.no_grad()
@@ -384,7 +384,7 @@ class BodyModel(torch.nn.Module):
         -> posed unit normals (B, Vs, 3). Linear blend skinning's normal approximation (no mesh needed)."""
         Wv = self.skin_weights if vertex_ids is None else self._rows(vertex_ids)[2]
         B, J = T.shape[:2]
-        A = (Wv @ T[:, :, :3, :3].permute(1, 0, 2, 3).reshape(J, B * 9)).reshape(-1, B, 3, 3)
+        A = (Wv @ T[:, :, :3, :3].permute(1, 0, 2, 3).reshape(J, B * 9)).reshape(Wv.shape[0], B, 3, 3)
         n = torch.einsum("vbij,bvj->bvi", A, rest_n)
         return n / n.norm(dim=-1, keepdim=True).clamp_min(1e-12)
 
