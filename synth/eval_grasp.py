@@ -180,6 +180,8 @@ def hand_contact_prior(data: Optional[Path], train_ids: list[str]) -> Optional[n
                 pts = torch.as_tensor(z["points"] + z["placement"][:, None, :3, 3], dtype=torch.float32)
         except Exception:  # noqa: BLE001 - a shard being written right now, or an old layout: skip it
             continue
+        if params.batch_size == 0:  # a shard whose placements all failed the filter
+            continue
         hit = hand_vertex_contact(bm, params, pts).sum(0).double().numpy()
         rates = hit if rates is None else rates + hit
         count += params.batch_size

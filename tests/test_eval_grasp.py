@@ -150,6 +150,10 @@ def test_dataset_split_and_heuristic_prior(tmp_path):
         (tmp_path / oid).mkdir()
         np.savez(tmp_path / oid / "b00000.npz", points=pts.astype(np.float32), placement=placement,
                  split=np.array(split), **body)
+    # a shard whose placements all failed the filter holds 0 grasps: skipped, not a crash
+    empty = {k: v[:0] for k, v in body.items()}
+    np.savez(tmp_path / "mug" / "b00001.npz", points=pts[:0].astype(np.float32), placement=placement[:0],
+             split=np.array("train"), **empty)
     train_ids, val_ids = dataset_split(tmp_path)
     assert train_ids == ["mug"] and val_ids == ["bottle"]  # sha1 split of the folder names
     prior = hand_contact_prior(tmp_path, train_ids)

@@ -34,6 +34,8 @@ def _argmin(x: torch.Tensor, y: torch.Tensor, chunk: int | None, method: str = "
         # A k-d tree per batch element is ~20x faster than brute force for bodies on the CPU.
         from scipy.spatial import cKDTree
 
+        if B == 0 or N == 0:
+            return torch.zeros(B, N, dtype=torch.long, device=x.device)
         xs, ys = x.detach().double().numpy(), y.detach().double().numpy()
         out = np.stack([cKDTree(ys[b]).query(xs[b])[1] for b in range(B)])
         return torch.from_numpy(out.astype(np.int64)).to(x.device)
