@@ -74,6 +74,7 @@ def test_gaze_loss_is_a_hinge_outside_the_cone():
     target = torch.tensor([[0.0, 1.0, 0.0]] * 3)
     fwd = torch.tensor([[0.0, 1.0, 0.1], [0.0, 1.0, 1.0], [1.0, 0.0, 0.0]], requires_grad=True)
     g = L.gaze_loss(fwd, eye, target, cone_deg=15.0)
-    assert float(g[0]) == 0.0 and 0.0 < float(g[1]) < float(g[2])
+    v = g.detach()
+    assert float(v[0]) == 0.0 and 0.0 < float(v[1]) < float(v[2])
     g.sum().backward()
     assert float(fwd.grad[1, 1]) < 0  # turning towards +y lowers the loss
