@@ -324,7 +324,7 @@ def _opt_config(steps: tuple, contacts: bool):
 
     cfg = GraspOptConfig(steps=steps)
     if not contacts:  # the paper's "w/o opt.": E_fit + E_cont^g only
-        cfg.w_cont_o = cfg.w_cont_m = cfg.w_colli_o = cfg.w_colli_b = cfg.w_support = cfg.w_colli_body = cfg.w_colli_body_o = 0.0
+        cfg.w_cont_o = cfg.w_cont_m = cfg.w_colli_o = cfg.w_colli_b = cfg.w_support = cfg.w_colli_body_o = 0.0
     return cfg
 
 

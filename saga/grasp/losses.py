@@ -73,11 +73,15 @@ def object_point_collision_loss(obj_points: torch.Tensor, hand_verts: torch.Tens
     a sparse body subset needs a larger radius to see an object deep inside the torso).
     """
     _, idx = nearest(obj_points, hand_verts)
-    v = torch.gather(hand_verts, 1, idx[..., None].expand(-1, -1, 3))
-    n = torch.gather(hand_normals, 1, idx[..., None].expand(-1, -1, 3))
-    s = ((obj_points - v) * n).sum(-1)
-    near = (obj_points - v).norm(dim=-1) < radius
-    return (torch.relu(-s - sigma) * near).sum(1)
+    s, dist = _signed_to_vertex(obj_points, hand_verts, hand_normals, idx)
+    return (torch.relu(-s - sigma) * (dist < radius)).sum(1)
+
+
+def _signed_to_vertex(points: torch.Tensor, verts: torch.Tensor, normals: torch.Tensor, idx: torch.Tensor):
+    """(p - v) . n_v and |p - v| for the vertex v = verts[idx] of each point: (B, O) each."""
+    v = torch.gather(verts, 1, idx[..., None].expand(-1, -1, 3))
+    n = torch.gather(normals, 1, idx[..., None].expand(-1, -1, 3))
+    return ((points - v) * n).sum(-1), (points - v).norm(dim=-1)
 
 
 def object_points_in_body_loss(obj_points: torch.Tensor, verts: torch.Tensor, normals: torch.Tensor,
@@ -86,34 +90,30 @@ def object_points_in_body_loss(obj_points: torch.Tensor, verts: torch.Tensor, no
     object signed distance `vert_sdf` (B, V) is below `radius`: a vertex within `radius` of an object
     point is within `radius` of the surface, so the pairs that count are the same, and usually only
     an arm or nothing is that close. (B, O, 3), (B, V, 3), (B, V, 3) -> (B,)."""
-    from scipy.spatial import cKDTree
-
-    B, O, _ = obj_points.shape
-    idx = torch.zeros(B, O, dtype=torch.long, device=obj_points.device)
-    valid = torch.zeros(B, O, dtype=torch.bool, device=obj_points.device)
-    with torch.no_grad():
-        close = vert_sdf < radius
-        for b in range(B):
-            cand = torch.nonzero(close[b]).flatten()
-            if cand.numel() == 0:
-                continue
-            d, j = cKDTree(verts[b, cand].detach().cpu().double().numpy()).query(
-                obj_points[b].detach().cpu().double().numpy(), distance_upper_bound=radius)
-            ok = torch.from_numpy(np.isfinite(d)).to(obj_points.device)
-            j = torch.from_numpy(np.minimum(j, cand.numel() - 1).astype(np.int64)).to(obj_points.device)
-            idx[b], valid[b] = cand[j], ok
-    v = torch.gather(verts, 1, idx[..., None].expand(-1, -1, 3))
-    n = torch.gather(normals, 1, idx[..., None].expand(-1, -1, 3))
-    s = ((obj_points - v) * n).sum(-1)
+    idx = torch.zeros(obj_points.shape[:2], dtype=torch.long, device=obj_points.device)
+    close = (vert_sdf < radius).detach()
+    for b in range(obj_points.shape[0]):
+        cand = torch.nonzero(close[b]).flatten()
+        if cand.numel():
+            idx[b] = cand[nearest(obj_points[b:b + 1].detach(), verts[b:b + 1, cand].detach())[1][0]]
+        else:  # nothing near: every point is farther than radius from vertex 0 too
+            idx[b] = 0
+    s, dist = _signed_to_vertex(obj_points, verts, normals, idx)
+    valid = (dist < radius) & close.gather(1, idx)
     return (torch.relu(-s) * valid).sum(1)
 
 
-def gaze_loss(head_forward: torch.Tensor, eye: torch.Tensor, target: torch.Tensor, cone_deg: float = 15.0) -> torch.Tensor:
-    """Hinge on the angle between the face direction and the eyes-to-target direction: zero inside a
-    cone of `cone_deg`, then 1 - cos. head_forward, eye, target (B, 3) -> (B,)."""
-    f = torch.nn.functional.normalize(head_forward, dim=-1)
-    d = torch.nn.functional.normalize(target - eye, dim=-1)
+def cone_loss(direction: torch.Tensor, towards: torch.Tensor, cone_deg: float) -> torch.Tensor:
+    """Hinge on the angle between two directions (B, 3) -> (B,): zero inside a cone of `cone_deg`,
+    then cos(cone) - cos(angle)."""
+    f = torch.nn.functional.normalize(direction, dim=-1)
+    d = torch.nn.functional.normalize(towards, dim=-1)
     return torch.relu(float(np.cos(np.radians(cone_deg))) - (f * d).sum(-1))
+
+
+def gaze_loss(head_forward: torch.Tensor, eye: torch.Tensor, target: torch.Tensor, cone_deg: float = 15.0) -> torch.Tensor:
+    """cone_loss of the face direction against the eyes-to-target line. (B, 3) each -> (B,)."""
+    return cone_loss(head_forward, target - eye, cone_deg)
 
 
 def near_subset(points: torch.Tensor, anchor: torch.Tensor, k: int) -> torch.Tensor:

@@ -83,11 +83,8 @@ class GraspOptConfig:
     # feet floated off the ground in 8-11 of 16 VAE samples (master chef can, bowl), at 10 in 0-1
     w_support: float = 200.0  # body vertices inside the support box (not in the paper)
     # not in the paper (GRAB's grasps rarely put the torso or the free arm through the object; sampled
-    # markers sometimes do, and the hand-only terms cannot see a bottle inside the belly):
-    # body vertices (all but the right hand) kept body_margin outside the object: off by default, the
-    # object-points term below already frees the body, and this one cost contact (bottle: 0.94 -> 0.75)
-    w_colli_body: float = 0.0
-    body_margin: float = 0.01  # m
+    # markers sometimes do, and the hand-only terms cannot see a bottle inside the belly). A body-vertex
+    # clearance term was tried instead and dropped: it cost contact (bottle 0.94 -> 0.75).
     w_colli_body_o: float = 100.0  # object points inside the body (alpha_colli^O's weight), `body_points` of them
     body_points: int = 256
     body_radius: float = 0.15  # m, nearest-vertex sign test range (the body subset is ~3 cm apart)
@@ -309,22 +306,15 @@ def grasp_pose_opt(bm: BodyModel, obj: ObjectGeometry, target_markers: torch.Ten
     body_ids = parts.body.to(dev)
     n_o = obj.points.shape[1]
     obj_sub = obj.points[:, torch.linspace(0, n_o - 1, min(cfg.body_points, n_o), device=dev).long()]
-    rest_n = {}
+    # the phenotype moves little after stage 1, and the normals are detached anyway
+    rest_n = bm.rest_normals(bm.blend_coeffs(init.phenotype.detach()), body_ids) if cfg.w_colli_body_o else None
 
     def body_colli(out):
-        e = torch.zeros(B, device=dev)
-        if not (cfg.w_colli_body or cfg.w_colli_body_o):
-            return e
-        sd = obj.query(out["body"])
-        if cfg.w_colli_body:
-            e = e + cfg.w_colli_body * L.body_clearance_loss(sd, cfg.body_margin)
-        if cfg.w_colli_body_o:
-            if "n" not in rest_n:  # the phenotype moves little after stage 1; normals are detached anyway
-                rest_n["n"] = bm.rest_normals(bm.blend_coeffs(init.phenotype.detach()), body_ids)
-            n = bm.skin_normals(ev.last_transforms.detach(), rest_n["n"], body_ids)
-            e = e + cfg.w_colli_body_o * L.object_points_in_body_loss(obj_sub, out["body"], n, sd.detach(),
-                                                                      cfg.body_radius)
-        return e
+        if not cfg.w_colli_body_o:
+            return torch.zeros(B, device=dev)
+        n = bm.skin_normals(ev.last_transforms.detach(), rest_n, body_ids)
+        sd = obj.query(out["body"]).detach()
+        return cfg.w_colli_body_o * L.object_points_in_body_loss(obj_sub, out["body"], n, sd, cfg.body_radius)
 
     def ground(out):
         return 100.0 * L.ground_contact_loss(out["soles"]) / out["soles"].shape[1]

@@ -362,8 +362,8 @@ def synthesize_batch(bm: BodyModel, gobj: GraspObject, poses: np.ndarray, suppor
     down = torch.tensor([0.0, 0.0, -1.0], device=dev)
 
     def free_arm(P):
-        arm = torch.nn.functional.normalize(P[:, elbow_j, :3, 3] - P[:, shoulder_j, :3, 3], dim=-1)
-        return torch.relu(float(np.cos(np.radians(cfg.free_arm_cone_deg))) - arm @ down)
+        arm = P[:, elbow_j, :3, 3] - P[:, shoulder_j, :3, 3]
+        return L.cone_loss(arm, down.expand_as(arm), cfg.free_arm_cone_deg)
 
     def gaze(P):
         eye = 0.5 * (P[:, eye_j[0], :3, 3] + P[:, eye_j[1], :3, 3])
