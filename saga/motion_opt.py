@@ -104,14 +104,20 @@ class MotionOptInputs:
 
 
 def _lerp_params(a: BodyParams, b: BodyParams, T: int) -> BodyParams:
+    """Start/end (1, ...) parameters -> (T, ...): linear, except the root rotation, which is slerped
+    (a lerp of two 6D rotations ~180 deg apart degenerates mid-way and flips the body in one frame)."""
+    from scipy.spatial.transform import Rotation, Slerp
+
     w = torch.linspace(0, 1, T, device=a.transl.device)
     out = {}
     for k, va in a.tensors().items():
         vb = getattr(b, k)
         ww = w.reshape(T, *([1] * (va.dim() - 1)))
         out[k] = (1 - ww) * va + ww * vb
-    # re-orthonormalize the interpolated root rotations
-    out["global_orient"] = matrix_to_rot6d(rot6d_to_matrix(out["global_orient"]))
+    ends = torch.cat([rot6d_to_matrix(a.global_orient), rot6d_to_matrix(b.global_orient)])  # (2, 3, 3)
+    R = Slerp([0.0, 1.0], Rotation.from_matrix(ends.detach().cpu().double().numpy()))(w.cpu().numpy())
+    out["global_orient"] = matrix_to_rot6d(torch.as_tensor(R.as_matrix(), dtype=a.global_orient.dtype,
+                                                           device=a.transl.device))
     return BodyParams(**out)
 
 

@@ -94,6 +94,27 @@ def test_bad_shapes_are_refused():
         stance_labels(torch.zeros(T, 2, 3), torch.zeros(T, 2), torch.zeros(T, 2), FPS, MotionOptConfig())
 
 
+def test_initial_motion_slerps_a_half_turn():
+    """The start/end interpolation that GraspMotion-Opt starts from turns the root at a constant rate,
+    also when the two are ~180 deg apart (a lerp of 6D rotations degenerates there)."""
+    import math
+
+    from saga.body.model import BodyParams
+    from saga.body.rotations import matrix_to_rot6d, rot6d_to_matrix, yaw_matrix
+    from saga.motion_opt import _lerp_params
+
+    a = BodyParams.zeros(1)
+    b = a.replace(global_orient=matrix_to_rot6d(yaw_matrix(torch.tensor([0.98 * math.pi]))),
+                  transl=torch.tensor([[1.0, 0.0, 0.0]]))
+    p = _lerp_params(a, b, 31)
+    R = rot6d_to_matrix(p.global_orient)  # (31, 3, 3)
+    assert torch.allclose(R[0], torch.eye(3), atol=1e-6) and torch.allclose(R[-1], rot6d_to_matrix(b.global_orient)[0], atol=1e-5)
+    rel = R[:-1].transpose(1, 2) @ R[1:]
+    step = torch.arccos(((rel.diagonal(dim1=1, dim2=2).sum(-1) - 1) / 2).clamp(-1, 1))
+    assert torch.allclose(step, torch.full_like(step, 0.98 * math.pi / 30), atol=1e-3)
+    assert torch.allclose(p.transl[15], torch.tensor([0.5, 0.0, 0.0]))
+
+
 # ------------------------------------------------------------------ GraspMotion-Opt, reduced steps
 def _sphere(center, r=0.05, n=256):
     from saga.objgeom import ObjectGeometry

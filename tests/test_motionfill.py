@@ -4,6 +4,8 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
+
 import pytest
 import torch
 
@@ -97,14 +99,22 @@ def test_straight_trajectory_and_trajfill_keep_the_ends():
     g0 = torch.tensor([[0.0, 0.0, 1.0, 0.0]])
     gT = torch.tensor([[1.0, 2.0, 0.0, 1.0]])
     s = rep.straight_trajectory(g0, gT, T)
-    assert torch.allclose(s[:, 0], g0) and torch.allclose(s[:, T - 1], gT)
-    assert torch.allclose(s[:, T] - s[:, T - 1], (gT - g0) / (T - 1), atol=1e-6)  # one extrapolated step
+    assert torch.allclose(s[:, 0], g0) and torch.allclose(s[:, T - 1], gT, atol=1e-6)
+    assert torch.allclose(s[:, T, :2] - s[:, T - 1, :2], (gT - g0)[:, :2] / (T - 1), atol=1e-6)  # extrapolated
+    assert torch.allclose(s[..., 2:].norm(dim=-1), torch.ones(1, T + 1))  # unit headings
+    # the heading turns at a constant rate along the shorter arc, also for a ~180 deg turn
+    # (a component-wise lerp of (cos, sin) flips there in one frame)
+    for turn in (0.5 * np.pi, 0.99 * np.pi, -0.99 * np.pi, 1.01 * np.pi):
+        gT2 = torch.tensor([[1.0, 2.0, np.cos(turn), np.sin(turn)]], dtype=torch.float32)
+        steps = rep.wrap_angle(rep.angle(rep.straight_trajectory(g0, gT2, T)).diff(dim=1))
+        expect = float(np.arctan2(np.sin(turn), np.cos(turn))) / (T - 1)
+        assert torch.allclose(steps, torch.full_like(steps, expect), atol=1e-4)
     tf = TrajFill(T, 32)
     with torch.no_grad():
         for p in tf.parameters():
             p.normal_(0, 0.1)
     out = tf.sample(s, torch.Generator().manual_seed(0))
-    assert torch.allclose(out[:, 0], g0) and torch.allclose(out[:, T - 1], gT)
+    assert torch.allclose(out[:, 0], g0) and torch.allclose(out[:, T - 1], gT, atol=1e-6)
     assert not torch.allclose(out, s)
 
 
@@ -191,6 +201,28 @@ def test_infill_world_exact_endpoints():
     assert torch.equal(again["markers"], out["markers"])
     short = infill_world(model, bm, start, end, m0, mT, T=31, seed=1)
     assert short["markers"].shape == (1, 31, 79, 3) and torch.equal(short["markers"][0, -1], mT[0])
+
+
+def test_infill_turns_without_a_flip():
+    """A start and an end 175 deg apart in heading (any object yaw is sampled): the shipped model's
+    trajectory turns over the clip instead of flipping mid-way (a 125 deg root flip in one frame of
+    the session-3 YCB run came from the straight trajectory's lerp of (cos, sin); the old base gave
+    41-160 deg steps for these 5 seeds)."""
+    from saga.body.markers import load_marker_set
+    from saga.body.model import default_body
+
+    bm = default_body("cpu")
+    ids = torch.as_tensor(load_marker_set("motion79").vertex_ids)
+    start, end = _pose(0.0, (0.0, 0.0)), _pose(0.97 * math.pi, (0.6, -0.8))
+    with torch.no_grad():
+        m0, mT = bm(start, marker_ids=ids).markers, bm(end, marker_ids=ids).markers
+    model = MotionFill.load(shipped_weights_path()).eval()
+    R, o = rep.canonical_transform(m0)
+    c0, cT = rep.to_canonical(m0, R, o), rep.to_canonical(mT, R, o)
+    for seed in range(5):
+        traj = model.infill(c0, cT, generator=torch.Generator().manual_seed(seed))["traj"][0]
+        step = rep.wrap_angle(rep.angle(traj).diff()).abs()
+        assert float(step.max()) < math.radians(30), (seed, math.degrees(float(step.max())))
 
 
 def test_load_errors(tmp_path):

@@ -106,9 +106,16 @@ def extend_trajectory(root: torch.Tensor) -> torch.Tensor:
 
 def straight_trajectory(g0: torch.Tensor, gT: torch.Tensor, T: int) -> torch.Tensor:
     """(B, 4), (B, 4) start/end states of a T-frame motion -> (B, T+1, 4): linear interpolation over
-    frames 0..T-1 plus one extrapolated step (the paper's Gamma-bar_{0:T+1})."""
-    w = torch.arange(T + 1, dtype=g0.dtype, device=g0.device) / (T - 1)
-    return g0[:, None] + w[None, :, None] * (gT - g0)[:, None]
+    frames 0..T-1 plus one extrapolated step (the paper's Gamma-bar_{0:T+1}).
+
+    The heading is interpolated along the shorter arc and kept a unit (cos, sin): the paper's
+    component-wise lerp of (cos g, sin g) passes through ~0 for a ~180 deg turn, where the heading
+    flips in one frame (a 125 deg root flip in the session-3 YCB run, seq_00041)."""
+    w = (torch.arange(T + 1, dtype=g0.dtype, device=g0.device) / (T - 1))[None, :]
+    a0 = angle(g0)[:, None]
+    g = a0 + w * wrap_angle(angle(gT) - angle(g0))[:, None]  # (B, T+1)
+    p = g0[:, None, :2] + w[..., None] * (gT - g0)[:, None, :2]
+    return torch.cat([p, torch.cos(g)[..., None], torch.sin(g)[..., None]], -1)
 
 
 def local_velocity(traj: torch.Tensor) -> torch.Tensor:
