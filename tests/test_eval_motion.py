@@ -92,3 +92,23 @@ def test_raw_recordings_detection(tmp_path, monkeypatch, capsys):
     assert not is_raw_recordings(tmp_path / "b")
     assert _cli(monkeypatch, "--mocap", str(tmp_path / "missing")) == 2
     assert "no such folder" in capsys.readouterr().err
+
+
+def test_diversity_and_heading_step_metrics():
+    """Known answers: two samples 0.3 m apart everywhere; a root turning 2 deg per frame."""
+    import numpy as np
+    import torch
+
+    from saga.motion import representation as rep
+    from saga.motion.baselines import heading_step_deg, sample_diversity
+
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(3, 1, 61, 79, 3)).astype(np.float32)
+    preds = np.concatenate([a, a + np.array([0.3, 0.0, 0.0], np.float32)], 1)  # (W=3, S=2, T, N, 3)
+    assert sample_diversity(preds) == pytest.approx(0.3, rel=1e-5)
+    assert sample_diversity(np.concatenate([a, a], 1)) == 0.0
+    m0 = rng.normal(scale=0.2, size=(79, 3)).astype(np.float32)
+    g = np.radians(2.0) * np.arange(61)
+    R = rep.rotz(torch.as_tensor(g, dtype=torch.float32)).numpy()  # (T, 3, 3)
+    motion = np.einsum("tij,nj->tni", R, m0)[None]
+    assert heading_step_deg(motion) == pytest.approx(2.0, abs=1e-3)

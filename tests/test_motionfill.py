@@ -279,3 +279,23 @@ def test_cli_train_motion_kl_weight(windows, tmp_path):
             "--minutes", "1,1,1,1", "--no-mirror", "--kl", "7.5"]
     assert main(argv) == 0
     assert MotionFill.load(out / "motionfill.pt").config.loss_weights["kl"] == 7.5
+
+
+def test_trajfill_sine_modes_keep_the_ends_and_old_configs_load_per_state():
+    tf = TrajFill(T, 32, basis=16)
+    with torch.no_grad():
+        for p in tf.parameters():
+            p.normal_(0, 0.1)
+    g0, gT = torch.tensor([[0.0, 0.0, 1.0, 0.0]]), torch.tensor([[1.0, 2.0, 0.0, 1.0]])
+    s = rep.straight_trajectory(g0, gT, T)
+    out = tf.sample(s, torch.Generator().manual_seed(0))
+    assert torch.allclose(out[:, 0], g0) and torch.allclose(out[:, T - 1], gT, atol=1e-6)
+    d = (out - s)[0]  # (T+1, 4): a sum of the 16 sine modes (no content above 4 Hz over 2 s)
+    coef = torch.linalg.lstsq(tf.modes, d).solution
+    assert float((tf.modes @ coef - d).abs().max()) < 1e-4 * float(d.abs().max())
+    assert torch.allclose(tf.modes.norm(dim=0), torch.ones(16))
+    # weights saved before the option: their config has no traj_basis -> the appendix's per-state output
+    legacy = SMALL.to_dict()
+    legacy.pop("traj_basis")
+    assert MotionFillConfig.from_dict(legacy).traj_basis == 0
+    assert MotionFill(MotionFillConfig.from_dict(legacy)).traj.out.out_features == 4 * (T + 1)

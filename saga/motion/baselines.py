@@ -8,7 +8,9 @@ Methods (all on canonical windows (B, T, N, 3), start/end given):
              traj+local uses the straight trajectory (it has no trajectory model of its own).
     ours     MotionFill-VAE: local-only with the ground-truth trajectory, traj+local with TrajFill.
 Metrics (saga.metrics): ADE (min over S samples for generative models), foot skating (heel markers),
-PSKL-J both directions on the 49 body markers (our 'joints': the motion data carry no joints).
+PSKL-J both directions on the 49 body markers (our 'joints': the motion data carry no joints);
+diversity (mean distance between two samples, generative models) and the median per-frame turn of
+the pelvis heading (a jittery root shows there).
 """
 from __future__ import annotations
 
@@ -52,8 +54,27 @@ def _metrics_for(preds: np.ndarray, gts: np.ndarray, fps: float) -> dict:
     body = np.arange(49)  # motion79 lists the 49 body markers first
     P = preds.reshape(-1, *preds.shape[2:])[:, :, body]
     kl_pg, kl_gp = pskl_j(P, gts[:, :, body])
-    return {"ADE": float(np.mean(ades)), "skating": float(np.mean(skate)),
-            "PSKL-J(pred,gt)": kl_pg, "PSKL-J(gt,pred)": kl_gp}
+    out = {"ADE": float(np.mean(ades)), "skating": float(np.mean(skate)),
+           "PSKL-J(pred,gt)": kl_pg, "PSKL-J(gt,pred)": kl_gp,
+           "heading_step_deg": heading_step_deg(preds.reshape(-1, *preds.shape[2:]))}
+    if preds.shape[1] >= 2:
+        out["diversity"] = sample_diversity(preds)
+    return out
+
+
+def sample_diversity(preds: np.ndarray) -> float:
+    """preds (W, S, T, N, 3) -> mean over windows and sample pairs of the mean per-marker, per-frame
+    distance between two samples (m; 0 for a deterministic method)."""
+    S = preds.shape[1]
+    i, j = np.triu_indices(S, 1)
+    return float(np.linalg.norm(preds[:, i] - preds[:, j], axis=-1).mean())
+
+
+def heading_step_deg(markers: np.ndarray) -> float:
+    """(B, T, N, 3) motions -> median per-frame change of the pelvis heading (deg): how much a
+    method's root turns from one frame to the next (jitter shows here; mocap: ~1 deg)."""
+    g = rep.angle(rep.root_from_markers(torch.as_tensor(markers, dtype=torch.float32)))
+    return float(np.degrees(rep.wrap_angle(g.diff(dim=-1)).abs().median()))
 
 
 @torch.no_grad()
@@ -99,21 +120,26 @@ def evaluate(model: MotionFill, windows: dict, cnnae=None, n_samples: int = 10, 
     from saga.metrics import foot_skating_ratio
 
     heels = rep.marker_layout()["heels"]
-    out["gt"] = {"skating": float(np.mean([foot_skating_ratio(x[:, heels[0]], x[:, heels[1]], fps) for x in gts]))}
+    out["gt"] = {"skating": float(np.mean([foot_skating_ratio(x[:, heels[0]], x[:, heels[1]], fps) for x in gts])),
+                 "heading_step_deg": heading_step_deg(gts)}
     out["sample_seconds_per_motion"] = float(np.mean(t_sample)) if t_sample else None
     return out
 
 
 def format_table(res: dict) -> str:
     """Markdown rendering of `evaluate`'s result in the paper's Table 3 layout."""
-    lines = ["| setting | method | ADE (m) ↓ | skating ↓ | PSKL-J (pred, gt) ↓ | PSKL-J (gt, pred) ↓ |",
-             "|---|---|---|---|---|---|"]
+    lines = ["| setting | method | ADE (m) ↓ | skating ↓ | PSKL-J (pred, gt) ↓ | PSKL-J (gt, pred) ↓ "
+             "| diversity (m) | heading step (deg) |",
+             "|---|---|---|---|---|---|---|---|"]
     for setting in ("local", "traj+local"):
         for k, v in res[setting].items():
+            div = f"{v['diversity']:.3f}" if "diversity" in v else "0"
+            step = f"{v['heading_step_deg']:.1f}" if "heading_step_deg" in v else "-"
             lines.append(f"| {setting} | {k} | {v['ADE']:.4f} | {v['skating']:.3f} | "
-                         f"{v['PSKL-J(pred,gt)']:.4f} | {v['PSKL-J(gt,pred)']:.4f} |")
-    lines.append(f"| — | ground truth | 0 | {res['gt']['skating']:.3f} | 0 | 0 |")
+                         f"{v['PSKL-J(pred,gt)']:.4f} | {v['PSKL-J(gt,pred)']:.4f} | {div} | {step} |")
+    gstep = f"{res['gt']['heading_step_deg']:.1f}" if "heading_step_deg" in res["gt"] else "-"
+    lines.append(f"| — | ground truth | 0 | {res['gt']['skating']:.3f} | 0 | 0 | - | {gstep} |")
     return "\n".join(lines)
 
 
-__all__ = ["linear_local", "linear_full", "evaluate", "format_table"]
+__all__ = ["linear_local", "linear_full", "evaluate", "format_table", "sample_diversity", "heading_step_deg"]

@@ -31,6 +31,7 @@ class MotionFillConfig:
     n_markers: int = 79
     n_contact: int = 4
     traj_latent: int = 512
+    traj_basis: int = 16  # sine modes of TrajFill's deviation (0: the appendix's per-state output)
     local_latent: int = 128
     widths: tuple = (8, 16, 32, 64)
     loss_weights: dict = field(default_factory=lambda: dict(LOSS_WEIGHTS))
@@ -44,6 +45,7 @@ class MotionFillConfig:
     def from_dict(cls, d: dict) -> "MotionFillConfig":
         d = dict(d)
         d["widths"] = tuple(d.get("widths", cls.widths))
+        d.setdefault("traj_basis", 0)  # weights saved before the option had per-state outputs
         known = set(cls.__dataclass_fields__)
         return cls(**{k: v for k, v in d.items() if k in known})
 
@@ -68,7 +70,7 @@ class MotionFill(nn.Module):
         super().__init__()
         self.config = config or MotionFillConfig()
         c = self.config
-        self.traj = TrajFill(c.frames, c.traj_latent)
+        self.traj = TrajFill(c.frames, c.traj_latent, c.traj_basis)
         self.local = LocalMotionFill(c.frames, c.n_markers, c.n_contact, c.local_latent, c.widths)
         self.norm = rep.Normalizer(c.n_markers)
 
@@ -95,7 +97,7 @@ class MotionFill(nn.Module):
             out["traj"] = _l1_sum(tr, batch["traj"])
             out["traj_vel"] = _l1_sum(tr[:, 1:] - tr[:, :-1], batch["traj"][:, 1:] - batch["traj"][:, :-1])
             out["kl_traj"] = rep.robust_kl(mu, lv)
-            total = total + out["traj"] + w["traj_vel"] * out["traj_vel"] + w["kl"] * out["kl_traj"]
+            total = total + out["traj"] + w["traj_vel"] * out["traj_vel"] + w.get("kl_traj", w["kl"]) * out["kl_traj"]
         if stage in ("local", "joint"):
             vel = batch["vel"] if stage == "local" else rep.local_velocity(tr)
             img, cimg = self.images(batch["local"], batch["contact"], vel)

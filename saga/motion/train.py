@@ -288,6 +288,7 @@ def train(data: dict, out_dir, model_cfg: MotionFillConfig | None = None, cfg: T
     meta = {"data": {"train_windows": int(len(data["train"]["markers"])),
                      "val_windows": 0 if val is None else int(len(val["markers"])), "mirrored": cfg.mirror},
             "training": {"stages": [s for s in STAGES if s in stages], "seconds": state["elapsed"],
+                         "batch_size": cfg.batch_size, "lr": cfg.lr, "lr_joint": cfg.lr_joint, "seed": cfg.seed,
                          "epochs": {s: sum(1 for h in state["history"] if h["stage"] == s) for s in STAGES}},
             "final": {s: next((h for h in reversed(state["history"]) if h["stage"] == s), None) for s in STAGES}}
     model.eval()

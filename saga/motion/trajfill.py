@@ -6,6 +6,13 @@ and end states plus one extrapolated step), conditioned on Gamma-bar. Encoder: t
 of width 8L (L = T+1 states; input = [Delta Gamma, Gamma-bar] = 8L values), then two linear heads to
 a 512-d latent. Decoder: residual blocks of widths 8L then 4L on [z, Gamma-bar]; its output is added
 to Gamma-bar. The deviation is zeroed at the first and last frame, so the known states stay exact.
+
+`basis` > 0 (ours, the default of new models): the decoder's last layer gives the coefficients of
+`basis` sine modes sin(k pi t / (T-1)), k = 1..basis, per channel instead of one free value per state.
+Mocap root trajectories are low-frequency (median |acceleration| 2.3 mm/frame^2); with per-state
+outputs the model trained on our 492 windows decoded a jittery deviation (66 mm/frame^2, the heading
+turning a median 6.4 deg per frame against the data's 1.4) whatever the latent. 16 modes reach 4 Hz
+over 2 s. `basis` = 0 is the appendix's per-state output (weights trained before this).
 """
 from __future__ import annotations
 
@@ -25,14 +32,21 @@ class ResBlock(nn.Module):
 
 
 class TrajFill(nn.Module):
-    def __init__(self, frames: int = 61, latent: int = 512):
+    def __init__(self, frames: int = 61, latent: int = 512, basis: int = 0):
         super().__init__()
-        self.frames, self.latent = frames, latent
+        self.frames, self.latent, self.basis = frames, latent, basis
         L = frames + 1
         self.enc = nn.Sequential(ResBlock(8 * L, 8 * L), ResBlock(8 * L, 8 * L))
         self.mu, self.logvar = nn.Linear(8 * L, latent), nn.Linear(8 * L, latent)
         self.dec = nn.Sequential(ResBlock(latent + 4 * L, 8 * L), ResBlock(8 * L, 4 * L))
-        self.out = nn.Linear(4 * L, 4 * L)
+        self.out = nn.Linear(4 * L, 4 * (basis or L))
+        if basis:
+            t = torch.arange(L, dtype=torch.float32)[:, None] / (frames - 1)
+            k = torch.arange(1, basis + 1, dtype=torch.float32)[None]
+            modes = torch.sin(torch.pi * k * t)
+            # unit columns: the coefficients -> states map is ~an isometry, so Adam's step sizes
+            # mean what they do for per-state outputs
+            self.register_buffer("modes", modes / modes.norm(dim=0, keepdim=True))  # (L, basis)
         nn.init.zeros_(self.out.weight)
         nn.init.zeros_(self.out.bias)
         mask = torch.ones(L, 1)
@@ -47,7 +61,11 @@ class TrajFill(nn.Module):
 
     def decode(self, z: torch.Tensor, straight: torch.Tensor) -> torch.Tensor:
         """z (B, latent), straight (B, L, 4) -> trajectory (B, L, 4)."""
-        d = self.out(self.dec(torch.cat([z, straight.flatten(1)], 1))).view_as(straight)
+        h = self.out(self.dec(torch.cat([z, straight.flatten(1)], 1)))
+        if self.basis:
+            d = torch.einsum("lk,bkc->blc", self.modes, h.view(-1, self.basis, 4))  # (B, L, 4)
+        else:
+            d = h.view_as(straight)
         return straight + d * self.mask
 
     def forward(self, traj, straight):
