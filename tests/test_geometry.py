@@ -128,6 +128,11 @@ def test_nearest_matches_brute_force_and_chunking():
     # a batch-1 target broadcasts
     d2c, _ = nearest(x, y[:1].expand(1, -1, -1))
     assert torch.allclose(d2c[0], d2[0])
+    # one shared point set (batch 1, or expanded with stride 0) is one tree: same answer as brute force
+    for yy in (y[:1], y[:1].expand(3, -1, -1)):
+        d2s, idxs = nearest(x, yy)
+        d2r, idxr = nearest(x, y[:1].repeat(3, 1, 1), method="brute")
+        assert torch.equal(idxs, idxr) and torch.allclose(d2s, d2r)
 
 
 def test_vertex_normals_and_signed_distance_to_vertices(sphere):

@@ -36,8 +36,12 @@ def _argmin(x: torch.Tensor, y: torch.Tensor, chunk: int | None, method: str = "
 
         if B == 0 or N == 0:
             return torch.zeros(B, N, dtype=torch.long, device=x.device)
-        xs, ys = x.detach().double().numpy(), y.detach().double().numpy()
-        out = np.stack([cKDTree(ys[b]).query(xs[b])[1] for b in range(B)])
+        xs = x.detach().double().numpy()
+        if y.shape[0] == 1 or y.stride(0) == 0:  # one point set for the whole batch: one tree, one query
+            out = cKDTree(y[0].detach().double().numpy()).query(xs.reshape(-1, 3))[1].reshape(B, N)
+        else:
+            ys = y.detach().double().numpy()
+            out = np.stack([cKDTree(ys[b]).query(xs[b])[1] for b in range(B)])
         return torch.from_numpy(out.astype(np.int64)).to(x.device)
     if chunk is None:
         chunk = max(1, _BLOCK_ELEMS // max(1, B * M))
