@@ -30,11 +30,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--restart", action="store_true", help="ignore an existing checkpoint.pt in --out")
-    p.add_argument("--kl", type=float, default=10.0,
-                   help="lambda_KL (default 10, the shipped weights'; the appendix's 1 left prior samples less "
-                        "accurate than the CNN-AE: our reconstruction terms are sums over frames and markers)")
-    p.add_argument("--kl-traj", type=float, default=None,
-                   help="lambda_KL of TrajFill alone (default: --kl)")
+    p.add_argument("--kl", type=float, default=3.0,
+                   help="lambda_KL of LocalMotionFill (default 3, the shipped weights'; the appendix's 1 left "
+                        "prior samples less accurate than the CNN-AE: our reconstruction terms are sums over "
+                        "frames and markers; 10 is more accurate but half as diverse)")
+    p.add_argument("--kl-traj", type=float, default=1.0,
+                   help="lambda_KL of TrajFill (default 1, the appendix's and the shipped weights')")
     p.add_argument("--traj-basis", type=int, default=16,
                    help="sine modes of TrajFill's output (default 16; 0: the appendix's one value per state)")
 
@@ -68,8 +69,7 @@ def run(args) -> int:
     T = data["train"]["markers"].shape[1]
     mcfg = MotionFillConfig(frames=T, traj_basis=int(args.traj_basis))
     mcfg.loss_weights["kl"] = float(args.kl)
-    if args.kl_traj is not None:
-        mcfg.loss_weights["kl_traj"] = float(args.kl_traj)
+    mcfg.loss_weights["kl_traj"] = float(args.kl_traj)
     res = train(data, args.out, mcfg, cfg, stages=stages, resume=not args.restart,
                 log=lambda s: print(s, flush=True))
     print(f"weights: {res['weights']} (sha256 {res['record']['sha256'][:12]}...)")

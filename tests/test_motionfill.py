@@ -265,7 +265,8 @@ def test_shipped_weights(windows):
 
 
 def test_cli_train_motion_kl_weight(windows, tmp_path):
-    """`synth train motion --kl` sets lambda_KL in the trained model's config (a 1-epoch run)."""
+    """`synth train motion --kl/--kl-traj` set both lambda_KL in the trained model's config (a 1-epoch run);
+    without them the shipped recipe's 3 and 1."""
     import numpy as np
 
     from synth.cli import main
@@ -276,9 +277,13 @@ def test_cli_train_motion_kl_weight(windows, tmp_path):
     np.savez(d / "windows_00000.npz", markers=m.numpy(), foot_contact=c.numpy())
     out = tmp_path / "run"
     argv = ["train", "motion", "--data", str(d), "--out", str(out), "--epochs", "1,1,1,1",
-            "--minutes", "1,1,1,1", "--no-mirror", "--kl", "7.5"]
-    assert main(argv) == 0
-    assert MotionFill.load(out / "motionfill.pt").config.loss_weights["kl"] == 7.5
+            "--minutes", "1,1,1,1", "--no-mirror"]
+    assert main(argv + ["--kl", "7.5", "--kl-traj", "2"]) == 0
+    w = MotionFill.load(out / "motionfill.pt").config.loss_weights
+    assert w["kl"] == 7.5 and w["kl_traj"] == 2.0
+    assert main(argv[:5] + [str(tmp_path / "run2")] + argv[6:]) == 0
+    cfg = MotionFill.load(tmp_path / "run2" / "motionfill.pt").config
+    assert cfg.loss_weights["kl"] == 3.0 and cfg.loss_weights["kl_traj"] == 1.0 and cfg.traj_basis == 16
 
 
 def test_trajfill_sine_modes_keep_the_ends_and_old_configs_load_per_state():
