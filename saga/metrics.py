@@ -21,7 +21,7 @@ __all__ = [
     "CONTACT_THRESHOLD_M", "SKATING_HEIGHT_M", "SKATING_SPEED_MPS", "SUCCESS_DEPTH_CM", "FEET_ON_GROUND_M",
     "body_object_signed_distance", "in_contact", "contact_ratio", "interpenetration_volume",
     "interpenetration_depth", "apd", "ade", "foot_skating_ratio", "power_spectrum", "pskl_j",
-    "non_collision_score", "grasp_success", "contact_area", "grasp_metrics",
+    "non_collision_score", "grasp_success", "contact_area", "grasp_metrics", "support_penetration",
 ]
 
 CONTACT_THRESHOLD_M = BODY_CONTACT_M  # 5 mm: "minimal contact"
@@ -247,6 +247,23 @@ def non_collision_score(body_vertices, ground_z: float = 0.0, tolerance: float =
 
 # ---------------------------------------------------------------------------------------------
 # ours
+def support_penetration(body_vertices, support_vertices, tolerance_m: float = 0.01) -> dict:
+    """How far the body goes into the object's support (a pedestal or table), taken as the support
+    mesh's axis-aligned box (what the optimizers keep the body out of).
+
+    body_vertices (T, V, 3), support_vertices (S, 3) -> {'support_depth_cm': deepest vertex over all
+    frames, 'support_frames': fraction of frames with a vertex deeper than tolerance_m}."""
+    v = _np(body_vertices)
+    if v.ndim == 2:
+        v = v[None]
+    s = _check_pts("support_vertices", _np(support_vertices))
+    lo, hi = s.min(0), s.max(0)
+    depth = np.minimum(v - lo, hi - v).min(-1)  # (T, V): > 0 inside the box, distance to its nearest face
+    per_frame = depth.max(-1)
+    return {"support_depth_cm": float(max(per_frame.max(), 0.0) * 100),
+            "support_frames": float((per_frame > tolerance_m).mean())}
+
+
 # ---------------------------------------------------------------------------------------------
 def _face_areas(v: np.ndarray, f: np.ndarray) -> np.ndarray:
     return 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)

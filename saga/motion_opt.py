@@ -69,6 +69,10 @@ class MotionOptConfig:
     w_plant: float = 3000.0  # spread of a planted foot around its stance position (m^2)
     w_ground: float = 1000.0  # 100 let the markers push a heel 4.9 cm through the floor for 3 frames (YCB run)
     w_support: float = 200.0
+    # added: the rest of the body stays out of the support too (a pedestal is an obstacle the motion
+    # model does not know of; before this, 43 of 50 YCB sequences walked a leg or the torso through it)
+    w_support_body: float = 2000.0
+    support_body_stride: int = 2  # every k-th of the 1,500 spread body vertices of saga.grasp.parts
     skate_sigma: float = 0.001  # m/frame a planted foot may still move (0.03 m/s at 30 fps; metric: 0.075 m/s)
     # planted-foot labels (between the stages): a side's plant cost from the stage-1 fit
     stance_speed: float = 0.25  # m/s (5-frame smoothed horizontal foot speed) at which planting stops paying
@@ -273,8 +277,14 @@ class GraspMotionOpt:
         lh_ids = vs["left_hand"][::k]
         feet_parts = [vs["left_heel"], vs["left_toe"][::k], vs["right_heel"], vs["right_toe"][::k]]
         foot_groups = torch.tensor([f.numel() for f in feet_parts], device=dev)
-        eval_ids = torch.cat([rh_ids, lh_ids, *feet_parts])
+        body_ids = rh_ids[:0]
+        if cfg.w_support_body > 0 and inp.obj.support_center is not None:
+            from saga.grasp.parts import grasp_parts
+
+            body_ids = grasp_parts(dev).body[:: max(1, cfg.support_body_stride)]
+        eval_ids = torch.cat([rh_ids, lh_ids, *feet_parts, body_ids])
         n_rh, n_h = rh_ids.numel(), rh_ids.numel() + lh_ids.numel()
+        n_fe = n_h + int(foot_groups.sum())  # rows [n_h, n_fe) are the feet, [n_fe, end) the body samples
         n_left = int(foot_groups[:2].sum())  # foot block: left heel, left toe | right heel, right toe
         marker_ids = inp.marker_ids.to(dev)
         # palm vertices inside the (subsampled) right-hand block, and that block's faces for normals
@@ -331,9 +341,13 @@ class GraspMotionOpt:
                 L["prior"] = cfg.w_prior * self.prior.nll(p.body_pose).mean()
             if stage == 2:
                 v = out.vertices
-                vh, vf = v[:, :n_h], v[:, n_h:]
+                vh, vf = v[:, :n_h], v[:, n_h:n_fe]
                 L["colli"] = cfg.w_colli * torch.relu(-obj.sdf(vh) - cfg.colli_sigma).mean(-1).sum() / T
-                L["support"] = cfg.w_support * torch.relu(-obj.support_sdf(v)).mean(-1).sum() / T
+                L["support"] = cfg.w_support * torch.relu(-obj.support_sdf(v[:, :n_fe])).mean(-1).sum() / T
+                if body_ids.numel():
+                    # a sum over the samples, not a mean: a few vertices deep in the pedestal must not be
+                    # diluted by the hundreds outside it (the mean's pull was ~1% of the stance terms')
+                    L["support_body"] = cfg.w_support_body * torch.relu(-obj.support_sdf(v[:, n_fe:])).sum(-1).sum() / T
                 kf = cfg.contact_frames
                 if cont_pts.shape[0] > 0:
                     d2, _ = nearest(cont_pts[None].expand(kf, -1, -1), vh[-kf:, :n_rh])
@@ -379,7 +393,7 @@ class GraspMotionOpt:
             if stage == 2:
                 # planted-foot labels from the stage-1 fit's foot kinematics and the predicted contacts
                 with torch.no_grad():
-                    vf = bm(assemble(), vertex_ids=eval_ids, shape=shape).vertices[:, n_h:]  # (T, n_f, 3)
+                    vf = bm(assemble(), vertex_ids=eval_ids, shape=shape).vertices[:, n_h:n_fe]  # (T, n_f, 3)
                     sides = (vf[:, :n_left], vf[:, n_left:])
                     centroid = torch.stack([f.mean(1) for f in sides], 1)  # (T, 2, 3)
                     lowest = torch.stack([f[..., 2].min(1).values for f in sides], 1)  # (T, 2)

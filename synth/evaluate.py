@@ -38,6 +38,8 @@ PAPER = [
     ("non_collision", "Non-collision", 0.9743, "SAGA motions (GRAB: 0.9771)", False),
     ("success_rate", "Grasp success (ours)", None, "-", False),
     ("contact_area_cm2", "Hand contact area [cm^2] (ours)", None, "-", False),
+    ("support_depth_cm", "Body into the support, max [cm] (ours)", None, "-", True),
+    ("support_frames", "Frames with the body in the support (ours)", None, "-", True),
 ]
 PAPER_VALUES = {k: v for k, _, v, _, _ in PAPER if v is not None}
 PAPER_VALUES["non_collision_grab"] = 0.9771
@@ -99,6 +101,9 @@ def evaluate_sequence(m: dict, meta: dict, volume: bool = True) -> dict:
     else:
         notes.append("no object mesh: grasp metrics skipped")
     out["non_collision"] = M.non_collision_score(bv)
+    sv = np.asarray(m.get("support_vertices", np.zeros((0, 3))), np.float64).reshape(-1, 3)
+    if len(sv):
+        out.update(M.support_penetration(bv, sv))
     if "left_heel_ids" in m and "right_heel_ids" in m and bv.shape[0] >= 2:
         lh = bv[:, np.asarray(m["left_heel_ids"], np.int64)].mean(1)
         rh = bv[:, np.asarray(m["right_heel_ids"], np.int64)].mean(1)
@@ -153,7 +158,8 @@ def evaluate_run(run_dir: Path, reference: Path | None = None, volume: bool = Tr
     na: dict = {}
     contact, counts["contact_ratio"] = _mean(rows, "contact")
     metrics["contact_ratio"] = contact
-    for k in ("volume_cm3", "depth_cm", "contact_area_cm2", "skating", "non_collision"):
+    for k in ("volume_cm3", "depth_cm", "contact_area_cm2", "skating", "non_collision", "support_depth_cm",
+              "support_frames"):
         metrics[k], counts[k] = _mean(rows, k)
     metrics["success_rate"], counts["success_rate"] = _mean(rows, "success")
     groups = {k: v for k, v in markers.items() if len(v) >= 2}

@@ -236,3 +236,14 @@ def test_synth_eval_errors(tmp_path, capsys):
     assert main(["eval", str(run), "--quiet"]) == 1  # nothing evaluable, but a table and JSON
     res_txt = (run / "eval.json").read_text()
     assert "unreadable motion file" in res_txt
+
+
+def test_support_penetration_known_answers():
+    from saga.metrics import support_penetration
+
+    box = np.array([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 1.0]])  # AABB [0, 1]^3
+    outside = np.array([[[2.0, 2.0, 2.0], [-0.5, 0.5, 0.5]]])  # (T=1, V=2, 3)
+    assert support_penetration(outside, box) == {"support_depth_cm": 0.0, "support_frames": 0.0}
+    frames = np.concatenate([outside, np.array([[[0.5, 0.5, 0.97], [3.0, 0.0, 0.0]]])])  # 3 cm under the top
+    r = support_penetration(frames, box)
+    assert abs(r["support_depth_cm"] - 3.0) < 1e-6 and r["support_frames"] == 0.5

@@ -178,3 +178,41 @@ def test_motion_opt_has_no_hand_jumps(glide_run):
     *_, v, vsets = glide_run
     hand = torch.cat([vsets["right_hand"], vsets["left_hand"]])
     assert (v[1:, hand] - v[:-1, hand]).norm(dim=-1).max() <= 0.05
+
+
+def test_motion_opt_keeps_the_body_out_of_the_support():
+    """A pedestal beside the path clips the torso of the straight glide; GraspMotion-Opt's body-support
+    term moves the body out of it (the YCB run had legs and torsos walking through pedestals)."""
+    from saga.body import BodyModel
+    from saga.body.markers import load_marker_set, load_vertex_sets
+    from saga.body.poses import start_pose
+    from saga.motion.linear import linear_infill
+    from saga.motion_opt import GraspMotionOpt, MotionOptInputs, _lerp_params
+    from saga.objgeom import box_sdf
+
+    torch.set_num_threads(1)
+    bm = BodyModel()
+    ids = torch.as_tensor(load_marker_set("motion79").vertex_ids)
+    start = start_pose(bm, "relaxed")
+    end = start.replace(transl=start.transl + torch.tensor([[0.0, -0.6, 0.0]]))
+    with torch.no_grad():
+        m0, mT = bm(start, marker_ids=ids).markers[0], bm(end, marker_ids=ids).markers[0]
+    n = 31
+    obj = _sphere((0.25, -0.95, 1.0))
+    x0, y0 = float(start.transl[0, 0]), float(start.transl[0, 1])
+    obj.support_center = torch.tensor([x0 + 0.22, y0 - 0.3, 1.1])
+    obj.support_half = torch.tensor([0.06, 0.06, 0.12])
+
+    def depth(params):
+        with torch.no_grad():
+            v = bm(params, full=True).vertices
+        return float((-box_sdf(v, obj.support_center, obj.support_half)).max())
+
+    assert depth(_lerp_params(start, end, n)) > 0.04  # the straight glide goes 4+ cm into it
+    vsets = {k: torch.as_tensor(v) for k, v in load_vertex_sets().items()}
+    inp = MotionOptInputs(markers=linear_infill(m0, mT, n)["markers"], marker_ids=ids,
+                          foot_contact=torch.zeros(n, 4), start=start, end=end, obj=obj,
+                          object_contact=torch.zeros(256), vertex_sets=vsets, fps=FPS)
+    params, info = GraspMotionOpt(bm, MotionOptConfig(steps1=20, steps2=60)).run(inp)
+    assert "support_body" in info["losses"]["stage2"][-1]
+    assert depth(params) < 0.02
