@@ -68,11 +68,13 @@ class MotionOptConfig:
     w_skate: float = 300.0
     w_plant: float = 3000.0  # spread of a planted foot around its stance position (m^2)
     w_ground: float = 1000.0  # 100 let the markers push a heel 4.9 cm through the floor for 3 frames (YCB run)
-    w_support: float = 200.0
-    # added: the rest of the body stays out of the support too (a pedestal is an obstacle the motion
-    # model does not know of; before this, 43 of 50 YCB sequences walked a leg or the torso through it)
-    w_support_body: float = 2000.0
-    support_body_stride: int = 2  # every k-th of the 1,500 spread body vertices of saga.grasp.parts
+    # the support (pedestal, table) on every evaluated row: hands, feet and, when there is a support,
+    # 750 spread body vertices (MotionFill knows no scene: with the hands and feet only, 43 of 50
+    # YCB sequences walked a leg or the torso through the pedestal). A sum over the rows, not a mean:
+    # a few vertices deep inside must not be diluted by the hundreds outside (the mean's pull was ~1%
+    # of the stance terms').
+    w_support: float = 2000.0
+    support_body_stride: int = 2  # every k-th of the 1,500 spread body vertices of saga.grasp.parts (all 1,500: no better, 30% slower)
     skate_sigma: float = 0.001  # m/frame a planted foot may still move (0.03 m/s at 30 fps; metric: 0.075 m/s)
     # planted-foot labels (between the stages): a side's plant cost from the stage-1 fit
     stance_speed: float = 0.25  # m/s (5-frame smoothed horizontal foot speed) at which planting stops paying
@@ -278,7 +280,7 @@ class GraspMotionOpt:
         feet_parts = [vs["left_heel"], vs["left_toe"][::k], vs["right_heel"], vs["right_toe"][::k]]
         foot_groups = torch.tensor([f.numel() for f in feet_parts], device=dev)
         body_ids = rh_ids[:0]
-        if cfg.w_support_body > 0 and inp.obj.support_center is not None:
+        if cfg.w_support > 0 and inp.obj.support_center is not None:
             from saga.grasp.parts import grasp_parts
 
             body_ids = grasp_parts(dev).body[:: max(1, cfg.support_body_stride)]
@@ -343,11 +345,7 @@ class GraspMotionOpt:
                 v = out.vertices
                 vh, vf = v[:, :n_h], v[:, n_h:n_fe]
                 L["colli"] = cfg.w_colli * torch.relu(-obj.sdf(vh) - cfg.colli_sigma).mean(-1).sum() / T
-                L["support"] = cfg.w_support * torch.relu(-obj.support_sdf(v[:, :n_fe])).mean(-1).sum() / T
-                if body_ids.numel():
-                    # a sum over the samples, not a mean: a few vertices deep in the pedestal must not be
-                    # diluted by the hundreds outside it (the mean's pull was ~1% of the stance terms')
-                    L["support_body"] = cfg.w_support_body * torch.relu(-obj.support_sdf(v[:, n_fe:])).sum(-1).sum() / T
+                L["support"] = cfg.w_support * torch.relu(-obj.support_sdf(v)).sum(-1).sum() / T
                 kf = cfg.contact_frames
                 if cont_pts.shape[0] > 0:
                     d2, _ = nearest(cont_pts[None].expand(kf, -1, -1), vh[-kf:, :n_rh])

@@ -214,5 +214,5 @@ def test_motion_opt_keeps_the_body_out_of_the_support():
                           foot_contact=torch.zeros(n, 4), start=start, end=end, obj=obj,
                           object_contact=torch.zeros(256), vertex_sets=vsets, fps=FPS)
     params, info = GraspMotionOpt(bm, MotionOptConfig(steps1=20, steps2=60)).run(inp)
-    assert "support_body" in info["losses"]["stage2"][-1]
+    assert "support" in info["losses"]["stage2"][-1]
     assert depth(params) < 0.02
