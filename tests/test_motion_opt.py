@@ -127,30 +127,37 @@ def _sphere(center, r=0.05, n=256):
                           sdf_local=lambda q: q.norm(dim=-1) - r, height=float(center[2]))
 
 
-@pytest.fixture(scope="module")
-def glide_run():
-    """A 1 s approach whose target markers glide 40 cm (no steps) and whose predicted contacts are all 0."""
+def _glide_inputs(distance: float, obj, n: int = 31):
+    """Inputs of a 1 s approach whose target markers glide `distance` m forward (no steps), with all
+    predicted contacts 0 -> (bm, start, end, MotionOptInputs, vertex sets)."""
     from saga.body import BodyModel
     from saga.body.markers import load_marker_set, load_vertex_sets
     from saga.body.poses import start_pose
     from saga.motion.linear import linear_infill
-    from saga.motion_opt import GraspMotionOpt, MotionOptInputs
+    from saga.motion_opt import MotionOptInputs
 
     torch.set_num_threads(1)
     torch.manual_seed(0)
     bm = BodyModel()
     ids = torch.as_tensor(load_marker_set("motion79").vertex_ids)
     start = start_pose(bm, "relaxed")
-    end = start.replace(transl=start.transl + torch.tensor([[0.0, -0.4, 0.0]]))
+    end = start.replace(transl=start.transl + torch.tensor([[0.0, -distance, 0.0]]))
     with torch.no_grad():
         m0, mT = bm(start, marker_ids=ids).markers[0], bm(end, marker_ids=ids).markers[0]
-    n = 31
-    markers = linear_infill(m0, mT, n)["markers"]
     vsets = {k: torch.as_tensor(v) for k, v in load_vertex_sets().items()}
-    inp = MotionOptInputs(markers=markers, marker_ids=ids, foot_contact=torch.zeros(n, 4), start=start, end=end,
-                          obj=_sphere((0.25, -0.75, 1.0)), object_contact=torch.zeros(256), vertex_sets=vsets, fps=FPS)
-    cfg = MotionOptConfig(steps1=30, steps2=90)
-    params, info = GraspMotionOpt(bm, cfg).run(inp)
+    inp = MotionOptInputs(markers=linear_infill(m0, mT, n)["markers"], marker_ids=ids,
+                          foot_contact=torch.zeros(n, 4), start=start, end=end, obj=obj,
+                          object_contact=torch.zeros(256), vertex_sets=vsets, fps=FPS)
+    return bm, start, end, inp, vsets
+
+
+@pytest.fixture(scope="module")
+def glide_run():
+    """The 40 cm glide through GraspMotion-Opt with reduced steps."""
+    from saga.motion_opt import GraspMotionOpt
+
+    bm, start, end, inp, vsets = _glide_inputs(0.4, _sphere((0.25, -0.75, 1.0)))
+    params, info = GraspMotionOpt(bm, MotionOptConfig(steps1=30, steps2=90)).run(inp)
     with torch.no_grad():
         v = bm(params, full=True).vertices
     return bm, start, end, params, info, v, vsets
@@ -181,24 +188,13 @@ def test_motion_opt_has_no_hand_jumps(glide_run):
 
 
 def test_motion_opt_keeps_the_body_out_of_the_support():
-    """A pedestal beside the path clips the torso of the straight glide; GraspMotion-Opt's body-support
-    term moves the body out of it (the YCB run had legs and torsos walking through pedestals)."""
-    from saga.body import BodyModel
-    from saga.body.markers import load_marker_set, load_vertex_sets
-    from saga.body.poses import start_pose
-    from saga.motion.linear import linear_infill
-    from saga.motion_opt import GraspMotionOpt, MotionOptInputs, _lerp_params
+    """A pedestal beside the path clips the torso of the straight glide; GraspMotion-Opt's support
+    term on the body moves it out (the YCB run had legs and torsos walking through pedestals)."""
+    from saga.motion_opt import GraspMotionOpt, _lerp_params
     from saga.objgeom import box_sdf
 
-    torch.set_num_threads(1)
-    bm = BodyModel()
-    ids = torch.as_tensor(load_marker_set("motion79").vertex_ids)
-    start = start_pose(bm, "relaxed")
-    end = start.replace(transl=start.transl + torch.tensor([[0.0, -0.6, 0.0]]))
-    with torch.no_grad():
-        m0, mT = bm(start, marker_ids=ids).markers[0], bm(end, marker_ids=ids).markers[0]
-    n = 31
     obj = _sphere((0.25, -0.95, 1.0))
+    bm, start, end, inp, _ = _glide_inputs(0.6, obj)
     x0, y0 = float(start.transl[0, 0]), float(start.transl[0, 1])
     obj.support_center = torch.tensor([x0 + 0.22, y0 - 0.3, 1.1])
     obj.support_half = torch.tensor([0.06, 0.06, 0.12])
@@ -208,11 +204,7 @@ def test_motion_opt_keeps_the_body_out_of_the_support():
             v = bm(params, full=True).vertices
         return float((-box_sdf(v, obj.support_center, obj.support_half)).max())
 
-    assert depth(_lerp_params(start, end, n)) > 0.04  # the straight glide goes 4+ cm into it
-    vsets = {k: torch.as_tensor(v) for k, v in load_vertex_sets().items()}
-    inp = MotionOptInputs(markers=linear_infill(m0, mT, n)["markers"], marker_ids=ids,
-                          foot_contact=torch.zeros(n, 4), start=start, end=end, obj=obj,
-                          object_contact=torch.zeros(256), vertex_sets=vsets, fps=FPS)
+    assert depth(_lerp_params(start, end, 31)) > 0.04  # the straight glide goes 4+ cm into it
     params, info = GraspMotionOpt(bm, MotionOptConfig(steps1=20, steps2=60)).run(inp)
     assert "support" in info["losses"]["stage2"][-1]
     assert depth(params) < 0.02
