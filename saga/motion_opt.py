@@ -74,7 +74,7 @@ class MotionOptConfig:
     # a few vertices deep inside must not be diluted by the hundreds outside (the mean's pull was ~1%
     # of the stance terms').
     w_support: float = 2000.0
-    support_body_stride: int = 2  # every k-th of the 1,500 spread body vertices of saga.grasp.parts (all 1,500: no better, 30% slower)
+    support_body_stride: int = 2  # every k-th of saga.grasp.parts' 1,500 body vertices (all: no better, 30% slower)
     skate_sigma: float = 0.001  # m/frame a planted foot may still move (0.03 m/s at 30 fps; metric: 0.075 m/s)
     # planted-foot labels (between the stages): a side's plant cost from the stage-1 fit
     stance_speed: float = 0.25  # m/s (5-frame smoothed horizontal foot speed) at which planting stops paying
