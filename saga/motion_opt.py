@@ -312,6 +312,14 @@ class GraspMotionOpt:
         shape = bm.shape(inp.end.phenotype.to(dev)[:1])
 
         init = _lerp_params(inp.start.to(dev), inp.end.to(dev), T)
+        # rows already inside the support in the (fixed) start pose are left out of the support term:
+        # pushing them out from frame 1 on made a 10 cm jump (a placement may put the pedestal through
+        # the start pose's arm)
+        support_rows = torch.ones(eval_ids.numel(), device=dev)
+        if obj.support_center is not None:
+            with torch.no_grad():
+                v0 = bm(inp.start.to(dev), vertex_ids=eval_ids, shape=shape).vertices
+                support_rows = (obj.support_sdf(v0)[0] >= 0).float()
         free_names = ("transl", "global_orient", "body_pose")
         free = {n: getattr(init, n)[1:-1].detach().clone().requires_grad_(True) for n in free_names}
         first, last = inp.start.to(dev), inp.end.to(dev)
@@ -345,7 +353,7 @@ class GraspMotionOpt:
                 v = out.vertices
                 vh, vf = v[:, :n_h], v[:, n_h:n_fe]
                 L["colli"] = cfg.w_colli * torch.relu(-obj.sdf(vh) - cfg.colli_sigma).mean(-1).sum() / T
-                L["support"] = cfg.w_support * torch.relu(-obj.support_sdf(v)).sum(-1).sum() / T
+                L["support"] = cfg.w_support * (torch.relu(-obj.support_sdf(v)) * support_rows).sum(-1).sum() / T
                 kf = cfg.contact_frames
                 if cont_pts.shape[0] > 0:
                     d2, _ = nearest(cont_pts[None].expand(kf, -1, -1), vh[-kf:, :n_rh])
