@@ -256,10 +256,14 @@ def support_penetration(body_vertices, support_vertices, tolerance_m: float = 0.
     v = _np(body_vertices)
     if v.ndim == 2:
         v = v[None]
+    import torch
+
+    from saga.objgeom import box_sdf
+
     s = _check_pts("support_vertices", _np(support_vertices))
     lo, hi = s.min(0), s.max(0)
-    depth = np.minimum(v - lo, hi - v).min(-1)  # (T, V): > 0 inside the box, distance to its nearest face
-    per_frame = depth.max(-1)
+    sd = box_sdf(torch.from_numpy(v), torch.from_numpy(0.5 * (lo + hi)), torch.from_numpy(0.5 * (hi - lo)))
+    per_frame = (-sd).amax(-1).numpy()  # (T,): > 0 when a vertex is inside, its distance to the nearest face
     return {"support_depth_cm": float(max(per_frame.max(), 0.0) * 100),
             "support_frames": float((per_frame > tolerance_m).mean())}
 

@@ -113,7 +113,7 @@ def straight_trajectory(g0: torch.Tensor, gT: torch.Tensor, T: int) -> torch.Ten
     flips in one frame (a 125 deg root flip in the session-3 YCB run, seq_00041)."""
     w = (torch.arange(T + 1, dtype=g0.dtype, device=g0.device) / (T - 1))[None, :]
     a0 = angle(g0)[:, None]
-    g = a0 + w * wrap_angle(angle(gT) - angle(g0))[:, None]  # (B, T+1)
+    g = a0 + w * wrap_angle(angle(gT)[:, None] - a0)  # (B, T+1)
     p = g0[:, None, :2] + w[..., None] * (gT - g0)[:, None, :2]
     return torch.cat([p, torch.cos(g)[..., None], torch.sin(g)[..., None]], -1)
 
