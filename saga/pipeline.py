@@ -23,18 +23,33 @@ from saga.motion_opt import GraspMotionOpt, MotionOptConfig, MotionOptInputs
 from saga.objgeom import ObjectGeometry
 
 
-def _pick_candidates(lab: dict, valid: np.ndarray, n: int, c: int) -> tuple[np.ndarray, dict]:
+def _pick_candidates(lab: dict, valid: np.ndarray, n: int, c: int,
+                     near: Optional[np.ndarray] = None) -> tuple[np.ndarray, dict]:
     """Sample i owns candidate rows i*c..i*c+c-1: keep the accepted one with the least
     interpenetration (depth cm + volume cm^3), else the least bad (in contact, then the least
-    interpenetration). lab: saga.grasp.labels.grasp_labels of all rows.
+    interpenetration). near (m,) bool, optional: the candidate's stance is on the start's side of
+    the object; among accepted candidates these come first (see `_near_side`).
+    lab: saga.grasp.labels.grasp_labels of all rows.
     -> (picked row per sample (n,), info with accepted / reason per sample)."""
     ok = lab["accepted"] & valid
-    score = ok * 100.0 + lab["contact"] * 10.0 - lab["depth_cm"] - lab["volume_cm3"]
+    near = np.zeros(len(ok), bool) if near is None else np.asarray(near, bool)
+    score = ok * 100.0 + (ok & near) * 20.0 + lab["contact"] * 10.0 - lab["depth_cm"] - lab["volume_cm3"]
     pick = np.array([i * c + int(np.argmax(score[i * c:(i + 1) * c])) for i in range(n)])
     info = {"accepted": ok[pick].tolist(),
             "reason": [str(lab["reason"][j]) if valid[j] else "no_candidate" for j in pick],
-            "candidates": c, "accepted_candidates": int(ok.sum())}
+            "candidates": c, "accepted_candidates": int(ok.sum()), "near_side": near[pick].tolist()}
     return pick, info
+
+
+def _near_side(bm: BodyModel, params: BodyParams, start_xy, object_xy) -> np.ndarray:
+    """(B,) bool: the grasp's pelvis stands on the start's side of the object (the angle at the object
+    between start and stance under 90 deg). A stance behind the object makes the 2 s approach walk
+    around or through it and its support: half of the YCB run's grasps did, and 6 of its 7 hand
+    steps over 5 cm were among them (docs/benchmarks/pipeline.md)."""
+    with torch.no_grad():
+        j = bm(params).joints[:, bm.joint_index("spine05"), :2].cpu().numpy().astype(np.float64)
+    o = np.asarray(object_xy, np.float64)[:2]
+    return (j - o) @ (np.asarray(start_xy, np.float64)[:2] - o) > 0.0
 
 
 class GraspFailed(RuntimeError):
@@ -55,6 +70,7 @@ class PipelineConfig:
     # accepted one with the least interpenetration is kept (a bootstrap batch of 6 takes ~10 s)
     grasp_candidates: int = 6
     require_accepted_grasp: bool = True  # a sample whose grasp fails the quality filter fails (not silently kept)
+    prefer_near_side: bool = True  # among accepted candidates, stances on the start's side of the object first
 
     def __post_init__(self):
         if self.quality == "fast" and self.motion_opt == MotionOptConfig():
@@ -166,7 +182,8 @@ class Pipeline:
             params, info = grasp_pose_opt(self.bm, geom, markers.to(self.bm.device), mc.to(self.bm.device),
                                           oc.to(self.bm.device), None, cfg)
             lab = grasp_labels(self.bm, params, geom)
-            pick, gi = _pick_candidates(lab, np.ones(m, bool), n, c)
+            near = _near_side(self.bm, params, inp.start_xy, ctr) if self.cfg.prefer_near_side else None
+            pick, gi = _pick_candidates(lab, np.ones(m, bool), n, c, near)
             t["grasp_opt"] = time.perf_counter() - t1
             sel = torch.as_tensor(pick, dtype=torch.long)
             gi["kind"] = ["vae"] * n
@@ -189,7 +206,8 @@ class Pipeline:
             params, cands, info = synthesize_batch(self.bm, inp.grasp_object, poses, boxes, phen, rng, cfg)
             lab = grasp_labels(self.bm, params, info["geom"])
             valid = info["valid"].cpu().numpy()
-            pick, gi = _pick_candidates(lab, valid, n, c)
+            near = _near_side(self.bm, params, inp.start_xy, inp.pose[:2, 3]) if self.cfg.prefer_near_side else None
+            pick, gi = _pick_candidates(lab, valid, n, c, near)
             t["grasp"] = 0.0
             t["grasp_opt"] = time.perf_counter() - t0
             gi["kind"] = [None if cands[j] is None else cands[j].kind for j in pick]

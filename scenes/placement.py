@@ -66,6 +66,8 @@ class Placement:
     position: np.ndarray  # (3,) float64 world position of the object origin
     support: Optional[Support]
     support_near_start: bool = False  # the support's footprint comes within `body_radius` of the start position
+    draws: int = 1  # placements drawn until one kept `keep_clear` out of the object and support
+    start_clear: bool = True  # False: no draw in `max_draws` kept the points clear (the last one is returned)
 
     def to_json(self) -> dict:
         return {
@@ -73,6 +75,7 @@ class Placement:
             "bearing_deg": float(np.degrees(self.bearing)), "position": [float(x) for x in self.position],
             "transform": np.asarray(self.transform).tolist(),
             "support": None if self.support is None else {"kind": self.support.kind, "top_z": self.support.top_z},
+            "draws": self.draws, "start_clear": self.start_clear,
         }
 
 
@@ -124,12 +127,42 @@ def sample_placement(
     support: Optional[str] = "pedestal",
     support_gap: float = 0.002,
     body_radius: float = 0.25,
+    keep_clear: Optional[np.ndarray] = None,
+    clear_margin: float = 0.02,
+    max_draws: int = 50,
 ) -> Placement:
     """Draw one object placement as in the paper (see module docstring).
 
     obj: a SceneObject (uses .vertices (V, 3) and .height_offset). support: "pedestal",
     "table" or None; its top sits support_gap below the object's lowest point.
+    keep_clear: (P, 3) world points (the start body) that must lie outside the object's and the
+    support's boxes grown by clear_margin; placements are redrawn (same generator, so
+    deterministic) up to max_draws times, and the draws that needed none are unchanged.
     """
+    for draw in range(1, max_draws + 1):
+        p = _draw_placement(rng, obj, start_xy, facing, height_range, distance_range, max_bearing_deg,
+                            support, support_gap, body_radius)
+        p.draws = draw
+        if keep_clear is None or not _blocks(p, obj, np.asarray(keep_clear, np.float64), clear_margin):
+            return p
+    p.start_clear = False
+    return p
+
+
+def _blocks(p: Placement, obj, points: np.ndarray, margin: float) -> bool:
+    """Any of points (P, 3) inside the object's or the support's world AABB grown by margin."""
+    boxes = [trimesh.transform_points(np.asarray(obj.vertices, np.float64), p.transform)]
+    if p.support is not None:
+        boxes.append(p.support.world_mesh().vertices)
+    for v in boxes:
+        lo, hi = v.min(0) - margin, v.max(0) + margin
+        if np.any(np.all((points >= lo) & (points <= hi), axis=1)):
+            return True
+    return False
+
+
+def _draw_placement(rng, obj, start_xy, facing, height_range, distance_range, max_bearing_deg,
+                    support, support_gap, body_radius) -> Placement:
     height = float(rng.uniform(*height_range))
     yaw = float(rng.uniform(0.0, 2 * np.pi))
     distance = float(rng.uniform(*distance_range))

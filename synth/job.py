@@ -67,6 +67,23 @@ def sample_seed(seed: int, group: int, k: int) -> int:
     return int(np.random.SeedSequence([int(seed), int(group), int(k)]).generate_state(1)[0] & 0x7FFFFFFF)
 
 
+def _start_points(bm, pose_name: str, phen: np.ndarray, stride: int = 4) -> np.ndarray:
+    """(k * V / stride, 3) world vertices of the start pose for each body shape (as saga.pipeline places it)."""
+    import torch
+
+    from saga.body.poses import facing_yaw, start_pose
+    from saga.pipeline import PipelineInputs
+
+    yaw = facing_yaw(np.asarray(PipelineInputs.start_facing))
+    out = []
+    with torch.no_grad():
+        for ph in phen:
+            p = start_pose(bm, pose_name, phenotype=torch.as_tensor(ph, dtype=torch.float32).reshape(1, 6),
+                           position=PipelineInputs.start_xy, yaw=yaw)
+            out.append(bm.vertices(p)[0, ::stride].cpu().numpy())
+    return np.concatenate(out).astype(np.float64)
+
+
 def compute_group(cfg: GenerateConfig, group: int, indices: list[int]) -> list:
     import torch
 
@@ -91,6 +108,8 @@ def compute_group(cfg: GenerateConfig, group: int, indices: list[int]) -> list:
         sdf = gobj.sdf  # one grid per object
     k = max(1, cfg.samples_per_placement)
     phen = np.stack([sample_phenotype(rng) for _ in range(k)])
+    # the start bodies: a placement whose object or support stands in them is redrawn
+    start_points = _start_points(bm, pose_name, phen)
     t_load = time.perf_counter() - t_load
     # the whole group is one batch; its seed is the first sample's, so --only reproduces it exactly
     group_indices = list(range(group * k, group * k + k))
@@ -100,7 +119,8 @@ def compute_group(cfg: GenerateConfig, group: int, indices: list[int]) -> list:
     for attempt in range(PLACEMENT_ATTEMPTS):
         # The paper's 5 cm - 1.1 m is read as the gap between the standing body and the object:
         # measured from the body's centre, an object 5 cm away would stand inside the body.
-        placement = sample_placement(rng, obj, distance_range=(BODY_CLEARANCE + 0.05, BODY_CLEARANCE + 1.1))
+        placement = sample_placement(rng, obj, distance_range=(BODY_CLEARANCE + 0.05, BODY_CLEARANCE + 1.1),
+                                     keep_clear=start_points)
         box = None
         if placement.support is not None:
             box = placement.support.world_mesh().bounds.astype(np.float32)

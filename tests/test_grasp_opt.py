@@ -226,3 +226,32 @@ def test_object_points_in_body_search_restriction_is_exact():
     got = L.object_points_in_body_loss(obj, verts, normals, sdf, radius=0.15)
     assert float(ref.sum()) > 0
     assert torch.allclose(got, ref, atol=1e-6)
+
+
+def test_labels_reject_a_thin_object_cut_into_the_thigh():
+    """A 4 mm slab through the right thigh: few body vertices are inside it, but its points are
+    centimetres deep in the body; the filter must see that (the object depth)."""
+    import trimesh
+
+    from saga.body.model import BodyParams, default_body
+    from saga.grasp.labels import MAX_DEPTH, grasp_labels
+    from saga.grasp.optimize import ObjectGeometry
+
+    bm = default_body()
+    p = BodyParams.zeros(2)
+    p.transl[:, 2] = bm.standing_height(p.phenotype)
+    with torch.no_grad():
+        v = bm.vertices(p)[0].numpy()
+    thigh = v[(v[:, 0] < -0.05) & (np.abs(v[:, 2] - 0.6) < 0.02)]  # Anny's +x is the body's left
+    c = thigh.mean(0)
+    slab = trimesh.creation.box((0.3, 0.3, 0.004))
+    pts, fi = trimesh.sample.sample_surface(slab, 2048, seed=0)
+    poses = np.tile(np.eye(4), (2, 1, 1))
+    poses[0, :3, 3] = c  # through the thigh
+    poses[1, :3, 3] = c + np.array([-0.5, 0.0, 0.0])  # beside the body, touching nothing
+    geom = ObjectGeometry.from_object(pts, slab.face_normals[fi], SDFGrid.from_mesh(slab.vertices, slab.faces), poses)
+    lab = grasp_labels(bm, p, geom)
+    assert lab["object_depth_cm"][0] > 3.0 and lab["object_depth_cm"][1] == 0.0
+    assert lab["depth_cm"][0] <= MAX_DEPTH * 100  # body vertices alone would pass it
+    assert lab["reason"][0] == "penetration_depth" and not lab["accepted"][0]
+    assert MAX_DEPTH * 100 < lab["object_depth_cm"][0]

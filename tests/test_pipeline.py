@@ -44,6 +44,11 @@ def test_one_sequence_end_to_end(runs):
     step = np.linalg.norm(np.diff(m["body_vertices"][:, hand], axis=0), axis=-1).max()
     assert step < 0.35, f"hand jumps {step:.3f} m in one frame"  # 16 frames, reduced steps: a loose bound
     assert m["body_vertices"][0, :, 2].min() > -0.02
+    # the placement keeps the start body out of the support (synth.job redraws those that do not)
+    lo, hi = m["support_vertices"].min(0), m["support_vertices"].max(0)
+    assert not np.any(np.all((m["body_vertices"][0] > lo) & (m["body_vertices"][0] < hi), axis=1))
+    meta = json.loads((seq / "meta.json").read_text())
+    assert meta["placement"]["start_clear"] and meta["placement"]["draws"] >= 1
     # USD and renders were written into the same sequence folder
     assert (seq / "scene.usdc").exists()
     assert len(list((seq / "rgb" / "third").glob("*.png"))) == T

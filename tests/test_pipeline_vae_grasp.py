@@ -50,3 +50,29 @@ def test_vae_grasp_branch_optimizes_all_candidates_and_keeps_one_each(c):
     assert info["candidates"] == c and len(info["accepted"]) == 2 and len(info["reason"]) == 2
     assert all(np.isfinite(v).all() for v in params.numpy().values())
     assert 0.0 <= mc.min() and mc.max() <= 1.0
+
+
+def test_pick_candidates_prefers_the_near_side_among_accepted():
+    lab = {"accepted": np.array([True, True, True, False, True, True]),
+           "contact": np.ones(6, bool),
+           "depth_cm": np.array([0.0, 0.3, 0.1, 0.0, 0.2, 0.1]),
+           "volume_cm3": np.zeros(6),
+           "reason": np.array(["", "", "", "weak_grasp", "", ""])}
+    near = np.array([False, True, False, True, False, False])
+    pick, info = _pick_candidates(lab, np.ones(6, bool), n=2, c=3, near=near)
+    # 0: the near accepted row 1 beats the shallower far row 0; 1: the near row 3 is not accepted,
+    # so the least interpenetrating accepted row 5 is kept
+    assert pick.tolist() == [1, 5] and info["near_side"] == [True, False]
+
+
+def test_near_side_is_the_side_of_the_start():
+    from saga.body.poses import start_pose
+    from saga.body.model import BodyParams
+    from saga.pipeline import _near_side
+
+    bm = BodyModel()
+    # two stances 0.5 m either side of an object at (0, -1): start at the origin
+    ps = [start_pose(bm, "relaxed", position=(0.0, y)) for y in (-0.5, -1.5)]
+    params = BodyParams.cat(ps)
+    near = _near_side(bm, params, (0.0, 0.0), np.array([0.0, -1.0]))
+    assert near.tolist() == [True, False]

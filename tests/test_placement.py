@@ -144,3 +144,26 @@ def test_flat_objects_overhang_their_pedestal():
     # the rim reaches beyond the pedestal on every side, so fingers fit under it
     assert (obj_xy.min(0) < sup[0, :2] - 0.02).all() and (obj_xy.max(0) > sup[1, :2] + 0.02).all()
     assert abs(sup[1, 2] - (pl.height - plate.height_offset)) < 0.01  # still right under the object
+
+
+def test_keep_clear_redraws_placements_that_stand_in_the_start_body(objs):
+    # a slab of points where the body stands, reaching 0.5 m forward (-y): objects and supports
+    # closer than that must be redrawn
+    g = np.stack(np.meshgrid(np.linspace(-0.3, 0.3, 7), np.linspace(-0.5, 0.2, 8), np.linspace(0, 1.8, 10)), -1)
+    pts = g.reshape(-1, 3)
+    plain = [sample_placement(np.random.default_rng(s), objs["mug"]) for s in range(40)]
+    clear = [sample_placement(np.random.default_rng(s), objs["mug"], keep_clear=pts) for s in range(40)]
+    redrawn = 0
+    for a, b in zip(plain, clear):
+        assert b.start_clear
+        lo, hi = b.support.world_mesh().bounds
+        assert not np.any(np.all((pts >= lo - 0.02) & (pts <= hi + 0.02), axis=1))
+        if b.draws == 1:  # a first draw that was clear is the plain draw, unchanged
+            np.testing.assert_array_equal(a.transform, b.transform)
+        else:
+            redrawn += 1
+    assert redrawn > 5  # the default range reaches into the slab often
+    # nowhere to go: the last draw comes back flagged
+    everywhere = np.stack(np.meshgrid(*[np.linspace(-1.5, 1.5, 61)] * 2, np.linspace(0, 2, 21)), -1).reshape(-1, 3)
+    p = sample_placement(np.random.default_rng(0), objs["mug"], keep_clear=everywhere, max_draws=3)
+    assert not p.start_clear and p.draws == 3 and p.to_json()["start_clear"] is False

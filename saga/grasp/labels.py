@@ -5,13 +5,15 @@ Thresholds (metres):
 - marker in contact: the object's signed distance at the marker < MARKER_CONTACT (1 cm);
 - hand part in contact (thumb, index, middle, ring, pinky, palm): one of its vertices has
   object signed distance < PART_CONTACT (5 mm) (penetrating vertices count);
-- interpenetration depth: max over all body vertices of -SDF (object);
+- interpenetration depth: max over all body vertices of -SDF (object); object depth: max over the
+  object points of their depth inside the whole body mesh (exact, winding number): a thin rim can
+  cut into a thigh between body vertices (a plate 4.6 cm into it, body vertices 1.5 mm in);
   volume: 2 mm voxels inside the object and inside the right hand (sign from the nearest
   hand vertex's normal), summed, cm^3;
 - feet on the ground: each foot's lowest sole vertex within FEET_TOL (1 cm) of z = 0 and no
   vertex below -FEET_TOL; support: no body vertex deeper than SUPPORT_TOL (2 mm) in the box.
-Accepted: contact, thumb + >= 2 of (index, middle, ring, pinky, palm) in contact, depth
-<= MAX_DEPTH, volume <= MAX_VOLUME, feet on the ground, no support intersection.
+Accepted: contact, thumb + >= 2 of (index, middle, ring, pinky, palm) in contact, depth and
+object depth <= MAX_DEPTH, volume <= MAX_VOLUME, feet on the ground, no support intersection.
 """
 from __future__ import annotations
 
@@ -24,6 +26,7 @@ from saga.body.model import BodyModel, BodyParams
 from saga.grasp.losses import nearest, vertex_normals
 from saga.grasp.optimize import ObjectGeometry
 from saga.grasp.parts import PARTS, grasp_parts
+from saga.geometry.mesh_query import mesh_signed_distance
 from saga.grasp.sdf import box_penetration
 
 OBJ_CONTACT = 0.005
@@ -62,6 +65,14 @@ def _penetration_volume(hand: torch.Tensor, normals: torch.Tensor, geom: ObjectG
     return float(inside.sum()) * VOXEL ** 3 * 1e6
 
 
+def _object_depth(vertices: torch.Tensor, faces: torch.Tensor, points: torch.Tensor, reach: float = 0.1) -> float:
+    """m: deepest of points (O, 3) inside the body mesh (V, 3); points over `reach` from it are skipped."""
+    sd = mesh_signed_distance(vertices.detach().cpu().numpy(), faces.cpu().numpy(), points.detach().cpu().numpy(),
+                              max_dist=reach, sign="winding")
+    sd = sd[np.isfinite(sd)]
+    return float(max(0.0, -sd.min())) if sd.size else 0.0
+
+
 @torch.no_grad()
 def grasp_labels(bm: BodyModel, params: BodyParams, geom: ObjectGeometry) -> dict:
     """Labels + quality numbers for B grasps (full mesh). Returns numpy arrays keyed by name:
@@ -84,6 +95,7 @@ def grasp_labels(bm: BodyModel, params: BodyParams, geom: ObjectGeometry) -> dic
     depth = torch.relu(-sd_all).max(1).values
     normals = vertex_normals(hand, parts.rhand_faces.to(V.device))
     volume = torch.tensor([_penetration_volume(hand, normals, geom, b) for b in range(B)])
+    obj_depth = torch.tensor([_object_depth(V[b], bm.faces, geom.points[b]) for b in range(B)])
     soles = V[:, parts.soles]
     side = parts.sole_side.to(V.device)
     feet_err = torch.stack([soles[:, side == s, 2].min(1).values.abs() for s in (0, 1)], 1).max(1).values
@@ -104,7 +116,7 @@ def grasp_labels(bm: BodyModel, params: BodyParams, geom: ObjectGeometry) -> dic
             r = "support_collision"
         elif float(feet_err[b]) > FEET_TOL or float(min_z[b]) < -FEET_TOL:
             r = "feet_off_ground"
-        elif float(depth[b]) > MAX_DEPTH:
+        elif max(float(depth[b]), float(obj_depth[b])) > MAX_DEPTH:
             r = "penetration_depth"
         elif float(volume[b]) > MAX_VOLUME:
             r = "penetration_volume"
@@ -119,6 +131,7 @@ def grasp_labels(bm: BodyModel, params: BodyParams, geom: ObjectGeometry) -> dic
         "part_contact": np_(part_contact),
         "depth_cm": np_(depth) * 100,
         "volume_cm3": volume.numpy(),
+        "object_depth_cm": obj_depth.numpy() * 100,
         "feet_err_cm": np_(feet_err) * 100,
         "min_z_cm": np_(min_z) * 100,
         "support_depth_cm": np_(sup) * 100,
