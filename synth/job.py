@@ -15,7 +15,12 @@ from synth.config import GenerateConfig, parse_resolution
 from synth.runner import commit_sequence, sequence_id
 
 
-BODY_CLEARANCE = 0.25  # m, body radius added to the paper's start-to-object distance
+BODY_CLEARANCE = 0.25  # m, body radius: the paper's 5 cm minimum is a gap from the body's surface
+# m, start position -> object centre. The paper's "5 cm - 1.1 m from the start point": its upper bound
+# as written, its lower one from the body's surface (from the centre, an object 5 cm away would stand
+# inside the body). Sessions 1-5 also added the radius to the upper bound (1.35 m): the farthest
+# placements then needed 1.7-2.4 m of hand travel in 2 s, over 5 cm per frame.
+PLACEMENT_DISTANCE = (BODY_CLEARANCE + 0.05, 1.1)
 PLACEMENT_ATTEMPTS = 3  # placements drawn for a group before its samples are recorded as failed
 
 
@@ -117,10 +122,7 @@ def compute_group(cfg: GenerateConfig, group: int, indices: list[int]) -> list:
     from saga.pipeline import GraspFailed
 
     for attempt in range(PLACEMENT_ATTEMPTS):
-        # The paper's 5 cm - 1.1 m is read as the gap between the standing body and the object:
-        # measured from the body's centre, an object 5 cm away would stand inside the body.
-        placement = sample_placement(rng, obj, distance_range=(BODY_CLEARANCE + 0.05, BODY_CLEARANCE + 1.1),
-                                     keep_clear=start_points)
+        placement = sample_placement(rng, obj, distance_range=PLACEMENT_DISTANCE, keep_clear=start_points)
         box = None
         if placement.support is not None:
             box = placement.support.world_mesh().bounds.astype(np.float32)
