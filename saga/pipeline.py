@@ -70,7 +70,9 @@ class PipelineConfig:
     # accepted one with the least interpenetration is kept (a bootstrap batch of 6 takes ~10 s)
     grasp_candidates: int = 6
     require_accepted_grasp: bool = True  # a sample whose grasp fails the quality filter fails (not silently kept)
-    prefer_near_side: bool = True  # among accepted candidates, stances on the start's side of the object first
+    # stances on the start's side of the object first: the synthesizer draws them, and among accepted
+    # candidates they are kept (see _near_side)
+    prefer_near_side: bool = True
 
     def __post_init__(self):
         if self.quality == "fast" and self.motion_opt == MotionOptConfig():
@@ -203,7 +205,8 @@ class Pipeline:
             boxes = None if inp.support_box is None else np.repeat(np.asarray(inp.support_box)[None], m, 0)
             phen = np.repeat(np.asarray(inp.phenotypes[:n], np.float32), c, 0)  # sample i owns rows i*c..i*c+c-1
             rng = np.random.default_rng(seed)
-            params, cands, info = synthesize_batch(self.bm, inp.grasp_object, poses, boxes, phen, rng, cfg)
+            near_xy = np.asarray(inp.start_xy, np.float64) if self.cfg.prefer_near_side else None
+            params, cands, info = synthesize_batch(self.bm, inp.grasp_object, poses, boxes, phen, rng, cfg, near_xy)
             lab = grasp_labels(self.bm, params, info["geom"])
             valid = info["valid"].cpu().numpy()
             near = _near_side(self.bm, params, inp.start_xy, inp.pose[:2, 3]) if self.cfg.prefer_near_side else None

@@ -78,3 +78,30 @@ def test_gaze_loss_is_a_hinge_outside_the_cone():
     assert float(v[0]) == 0.0 and 0.0 < float(v[1]) < float(v[2])
     g.sum().backward()
     assert float(fwd.grad[1, 1]) < 0  # turning towards +y lowers the loss
+
+
+def test_stand_near_draws_stances_on_the_start_side():
+    from saga.grasp.synthesize import SynthConfig, _hand_frame, prepare_object, sample_candidate
+    from scenes.objects import load_builtin
+    from scenes.placement import sample_placement
+
+    obj = load_builtin(ids=["mug"])[0]
+    g = prepare_object(obj)
+    frames = _hand_frame("cpu")
+    cfg = SynthConfig()
+    start = np.zeros(2)
+    rng = np.random.default_rng(0)
+    near = {None: [], "start": []}
+    for k in range(30):
+        pl = sample_placement(rng, obj)
+        top = pl.support.top_z
+        box = pl.support.world_mesh().bounds
+        o = pl.transform[:2, 3]
+        for key in near:
+            c = sample_candidate(g, pl.transform, top, np.random.default_rng(k), cfg, frames, support_box=box,
+                                 stand_near=None if key is None else start)
+            if c is not None:
+                near[key].append(float((c.root_xy - o) @ (start - o) > 0))
+    # without it the stance side follows the object's random yaw; with it the start's side wins
+    assert 0.2 < np.mean(near[None]) < 0.8
+    assert np.mean(near["start"]) > 0.95

@@ -198,10 +198,13 @@ class Candidate:
 
 
 def sample_candidate(gobj: GraspObject, pose: np.ndarray, support_top: Optional[float], rng, cfg: SynthConfig,
-                     frames, tries: int = 200, support_box: Optional[np.ndarray] = None) -> Optional[Candidate]:
+                     frames, tries: int = 200, support_box: Optional[np.ndarray] = None,
+                     stand_near: Optional[np.ndarray] = None) -> Optional[Candidate]:
     """One grasp candidate for the object at `pose` (4, 4), or None if none passes the checks.
 
-    support_box (2, 3) world AABB: points that overhang it by 1 cm are reachable from below too."""
+    support_box (2, 3) world AABB: points that overhang it by 1 cm are reachable from below too.
+    stand_near (2,) world xy (the motion's start): a stance on that side of the object is drawn
+    when one exists within `tries` (else the first one found on the other side)."""
     R, t = pose[:3, :3], pose[:3, 3]
     w = gobj.thickness
     ok = (w >= cfg.min_thickness) & (w <= cfg.max_thickness)
@@ -216,6 +219,7 @@ def sample_candidate(gobj: GraspObject, pose: np.ndarray, support_top: Optional[
         return None
     prob = np.where(ok, np.exp(-np.minimum(w, 1.0) / 0.04), 0.0)
     prob /= prob.sum()
+    fallback = None
     for _ in range(tries):
         i = int(rng.choice(len(w), p=prob))
         n_c = gobj.normals[i].astype(np.float64)
@@ -255,8 +259,11 @@ def sample_candidate(gobj: GraspObject, pose: np.ndarray, support_top: Optional[
         reach = rng.uniform(0.35, 0.55)
         root_xy = tw[:2] - facing * reach - right * 0.17
         c = Candidate(kind, i, float(w[i]), Rw, tw, palm, a, root_xy, yaw)
+        if stand_near is not None and (root_xy - t[:2]) @ (np.asarray(stand_near, np.float64)[:2] - t[:2]) <= 0:
+            fallback = fallback or c
+            continue
         return c
-    return None
+    return fallback
 
 
 def _rot2(a):
@@ -271,11 +278,12 @@ def _yaw_rot(yaw: float) -> np.ndarray:
 
 
 def synthesize_batch(bm: BodyModel, gobj: GraspObject, poses: np.ndarray, support_boxes: Optional[np.ndarray],
-                     phenotypes: np.ndarray, rng: np.random.Generator, cfg: Optional[SynthConfig] = None):
+                     phenotypes: np.ndarray, rng: np.random.Generator, cfg: Optional[SynthConfig] = None,
+                     stand_near: Optional[np.ndarray] = None):
     """Synthesize one grasp per placement.
 
     poses (B, 4, 4) object -> world; support_boxes (B, 2, 3) world AABBs or None;
-    phenotypes (B, 6). Returns (BodyParams (B,), candidates: list[Candidate | None], info dict).
+    phenotypes (B, 6); stand_near (2,) world xy: stances on that side first (see sample_candidate). Returns (BodyParams (B,), candidates: list[Candidate | None], info dict).
     Samples whose candidate is None are still optimized (from the rest pose) but should be
     dropped by the caller (their `info['valid']` is False).
     """
@@ -288,7 +296,7 @@ def synthesize_batch(bm: BodyModel, gobj: GraspObject, poses: np.ndarray, suppor
     for b in range(B):
         top = None if support_boxes is None else float(support_boxes[b, 1, 2])
         box = None if support_boxes is None else support_boxes[b]
-        cands.append(sample_candidate(gobj, poses[b], top, rng, cfg, frames, support_box=box))
+        cands.append(sample_candidate(gobj, poses[b], top, rng, cfg, frames, support_box=box, stand_near=stand_near))
     valid = torch.tensor([c is not None for c in cands], device=dev)
     geom = ObjectGeometry.from_object(gobj.points, gobj.normals, gobj.sdf, poses, support_boxes, device=dev)
 
