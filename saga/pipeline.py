@@ -73,6 +73,8 @@ class PipelineConfig:
     # stances on the start's side of the object first: the synthesizer draws them, and among accepted
     # candidates they are kept (see _near_side)
     prefer_near_side: bool = True
+    # MotionFill-VAE draws per sample when there is a support; the one least into it is kept (0.05 s each)
+    motion_candidates: int = 8
 
     def __post_init__(self):
         if self.quality == "fast" and self.motion_opt == MotionOptConfig():
@@ -220,8 +222,14 @@ class Pipeline:
         raise ValueError(f"unknown grasp_source {self.cfg.grasp_source!r} (vae, bootstrap)")
 
     # ------------------------------------------------------------------ stage 2
-    def infill(self, start: BodyParams, end: BodyParams, n: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
-        """start (1), end (n) -> markers (n, T, 79, 3) world and foot contacts (n, T, 4)."""
+    def infill(self, start: BodyParams, end: BodyParams, n: int, seed: int,
+               support_box: Optional[np.ndarray] = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """start (1), end (n) -> markers (n, T, 79, 3) world and foot contacts (n, T, 4).
+
+        With MotionFill-VAE and a support box (2, 3), `motion_candidates` motions are drawn (n = 1)
+        and the one whose markers go least into the support is kept: GraspMotion-Opt can push a
+        limb out of it locally but not route it around (an arm through a pillar came out with a
+        9.7 cm hand jump)."""
         T = self.cfg.frames
         ids = torch.as_tensor(self.motion_markers.vertex_ids)
         with torch.no_grad():
@@ -238,8 +246,19 @@ class Pipeline:
         if self.cfg.motion_source == "vae":
             from saga.motion.motionfill import infill_world
 
-            out = infill_world(self.motion_model, self.bm, start, end, m0, mT, T=T, seed=seed)
-            return out["markers"], out["foot_contact"]
+            k = self.cfg.motion_candidates if support_box is not None and n == 1 else 1
+            outs = [infill_world(self.motion_model, self.bm, start, end, m0, mT, T=T, seed=seed + 7919 * j)
+                    for j in range(k)]
+            if k > 1:
+                from saga.objgeom import box_sdf
+
+                box = torch.as_tensor(np.asarray(support_box), dtype=torch.float32)
+                c, h = 0.5 * (box[0] + box[1]), 0.5 * (box[1] - box[0])
+                # per candidate: the summed per-frame deepest marker in the support (m)
+                cost = [float(torch.relu(-box_sdf(o["markers"][0].cpu(), c, h)).max(-1).values.sum()) for o in outs]
+                best = int(np.argmin(cost))  # ties (all clear) keep the first draw
+                outs = [outs[best]]
+            return outs[0]["markers"], outs[0]["foot_contact"]
         raise ValueError(f"unknown motion_source {self.cfg.motion_source!r} (vae, linear)")
 
     # ------------------------------------------------------------------ all
@@ -262,7 +281,7 @@ class Pipeline:
                            position=inp.start_xy, yaw=yaw)
             starts.append(s)
         for i in range(n):
-            m, c = self.infill(starts[i], end.index(slice(i, i + 1)), 1, seed + i)
+            m, c = self.infill(starts[i], end.index(slice(i, i + 1)), 1, seed + i, inp.support_box)
             markers_all.append(m[0])
             contacts_all.append(c[0])
         timings["infill"] = time.perf_counter() - t0
@@ -286,6 +305,8 @@ class Pipeline:
             res.info = {"motion_opt": info, "grasp": gi}
             if "accepted" in gi:
                 res.quality["grasp_accepted"] = float(gi["accepted"][i])
+            if "near_side" in gi:  # the stance is on the start's side of the object
+                res.quality["grasp_near_side"] = float(gi["near_side"][i])
             results.append(res)
         return results
 

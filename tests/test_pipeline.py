@@ -49,6 +49,7 @@ def test_one_sequence_end_to_end(runs):
     assert not np.any(np.all((m["body_vertices"][0] > lo) & (m["body_vertices"][0] < hi), axis=1))
     meta = json.loads((seq / "meta.json").read_text())
     assert meta["placement"]["start_clear"] and meta["placement"]["draws"] >= 1
+    assert meta["quality"]["grasp_near_side"] in (0.0, 1.0)
     assert 0.30 <= meta["placement"]["distance"] <= 1.1  # the paper's upper bound, a gap from the body below
     # USD and renders were written into the same sequence folder
     assert (seq / "scene.usdc").exists()

@@ -76,3 +76,25 @@ def test_near_side_is_the_side_of_the_start():
     params = BodyParams.cat(ps)
     near = _near_side(bm, params, (0.0, 0.0), np.array([0.0, -1.0]))
     assert near.tolist() == [True, False]
+
+
+def test_infill_keeps_the_motion_least_into_the_support():
+    from saga.body.poses import start_pose
+    from saga.objgeom import box_sdf
+    from synth.models import _load_motion
+
+    torch.manual_seed(0)
+    bm = BodyModel()
+    pipe = Pipeline(bm, motion_model=_load_motion("cpu"), config=PipelineConfig(frames=61, grasp_source="bootstrap"))
+    start = start_pose(bm, "relaxed")
+    end = start_pose(bm, "relaxed", position=(0.3, -0.9), yaw=0.4)
+    # a pillar on the way, between start and end
+    box = np.array([[0.0, -0.55, 0.0], [0.3, -0.35, 1.4]], np.float32)
+    c, h = torch.as_tensor(box.mean(0)), torch.as_tensor(0.5 * (box[1] - box[0]))
+    cost = lambda m: float(torch.relu(-box_sdf(m[0], c, h)).max(-1).values.sum())  # noqa: E731
+    one, _ = pipe.infill(start, end, 1, seed=3)  # no support: the first draw
+    best, _ = pipe.infill(start, end, 1, seed=3, support_box=box)
+    draws = [pipe.infill(start, end, 1, seed=3 + 7919 * j)[0] for j in range(pipe.cfg.motion_candidates)]
+    assert torch.equal(one, draws[0])
+    assert cost(best) == pytest.approx(min(cost(d) for d in draws))
+    assert cost(best) < cost(one)  # the pillar is in the way of the first draw
