@@ -52,6 +52,16 @@ def _near_side(bm: BodyModel, params: BodyParams, start_xy, object_xy) -> np.nda
     return (j - o) @ (np.asarray(start_xy, np.float64)[:2] - o) > 0.0
 
 
+def motion_cost(markers: torch.Tensor, support_box: np.ndarray) -> float:
+    """How far one infilled motion goes into the support, in metres: markers (T, N, 3) world,
+    support_box (2, 3) AABB -> the summed per-frame deepest marker inside it."""
+    from saga.objgeom import box_sdf
+
+    m = markers.detach().cpu().float()
+    box = torch.as_tensor(np.asarray(support_box), dtype=torch.float32)
+    return float(torch.relu(-box_sdf(m, 0.5 * (box[0] + box[1]), 0.5 * (box[1] - box[0]))).max(-1).values.sum())
+
+
 class GraspFailed(RuntimeError):
     """No grasp of the sample passed the quality filter (see saga.grasp.labels)."""
 
@@ -250,12 +260,7 @@ class Pipeline:
             outs = [infill_world(self.motion_model, self.bm, start, end, m0, mT, T=T, seed=seed + 7919 * j)
                     for j in range(k)]
             if k > 1:
-                from saga.objgeom import box_sdf
-
-                box = torch.as_tensor(np.asarray(support_box), dtype=torch.float32)
-                c, h = 0.5 * (box[0] + box[1]), 0.5 * (box[1] - box[0])
-                # per candidate: the summed per-frame deepest marker in the support (m)
-                cost = [float(torch.relu(-box_sdf(o["markers"][0].cpu(), c, h)).max(-1).values.sum()) for o in outs]
+                cost = [motion_cost(o["markers"][0], support_box) for o in outs]
                 best = int(np.argmin(cost))  # ties (all clear) keep the first draw
                 outs = [outs[best]]
             return outs[0]["markers"], outs[0]["foot_contact"]

@@ -80,7 +80,7 @@ def test_near_side_is_the_side_of_the_start():
 
 def test_infill_keeps_the_motion_least_into_the_support():
     from saga.body.poses import start_pose
-    from saga.objgeom import box_sdf
+    from saga.pipeline import motion_cost
     from synth.models import _load_motion
 
     torch.manual_seed(0)
@@ -90,11 +90,22 @@ def test_infill_keeps_the_motion_least_into_the_support():
     end = start_pose(bm, "relaxed", position=(0.3, -0.9), yaw=0.4)
     # a pillar on the way, between start and end
     box = np.array([[0.0, -0.55, 0.0], [0.3, -0.35, 1.4]], np.float32)
-    c, h = torch.as_tensor(box.mean(0)), torch.as_tensor(0.5 * (box[1] - box[0]))
-    cost = lambda m: float(torch.relu(-box_sdf(m[0], c, h)).max(-1).values.sum())  # noqa: E731
+    cost = lambda m: motion_cost(m[0], box)  # noqa: E731
     one, _ = pipe.infill(start, end, 1, seed=3)  # no support: the first draw
     best, _ = pipe.infill(start, end, 1, seed=3, support_box=box)
     draws = [pipe.infill(start, end, 1, seed=3 + 7919 * j)[0] for j in range(pipe.cfg.motion_candidates)]
     assert torch.equal(one, draws[0])
     assert cost(best) == pytest.approx(min(cost(d) for d in draws))
     assert cost(best) < cost(one)  # the pillar is in the way of the first draw
+
+
+def test_motion_cost_is_the_summed_deepest_marker_in_the_support():
+    from saga.pipeline import motion_cost
+
+    box = np.array([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]], np.float32)
+    m = torch.full((3, 2, 3), 2.0)  # two markers, three frames, outside the box
+    assert motion_cost(m, box) == 0.0
+    m[1, 0] = torch.tensor([0.5, 0.5, 0.9])  # 0.1 m deep at frame 1
+    m[1, 1] = torch.tensor([0.5, 0.5, 0.95])  # shallower at the same frame: the deepest counts
+    m[2, 1] = torch.tensor([0.5, 0.8, 0.5])  # 0.2 m deep at frame 2
+    assert motion_cost(m, box) == pytest.approx(0.3, abs=1e-6)
