@@ -283,7 +283,8 @@ def synthesize_batch(bm: BodyModel, gobj: GraspObject, poses: np.ndarray, suppor
     """Synthesize one grasp per placement.
 
     poses (B, 4, 4) object -> world; support_boxes (B, 2, 3) world AABBs or None;
-    phenotypes (B, 6); stand_near (2,) world xy: stances on that side first (see sample_candidate). Returns (BodyParams (B,), candidates: list[Candidate | None], info dict).
+    phenotypes (B, 6); stand_near (2,) world xy: stances on that side first (see sample_candidate).
+    Returns (BodyParams (B,), candidates: list[Candidate | None], info dict).
     Samples whose candidate is None are still optimized (from the rest pose) but should be
     dropped by the caller (their `info['valid']` is False).
     """
