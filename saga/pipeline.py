@@ -52,6 +52,13 @@ def _near_side(bm: BodyModel, params: BodyParams, start_xy, object_xy) -> np.nda
     return (j - o) @ (np.asarray(start_xy, np.float64)[:2] - o) > 0.0
 
 
+def start_body(bm: BodyModel, pose_name: str, phenotype: torch.Tensor, start_xy=(0.0, 0.0),
+               start_facing=(0.0, -1.0)) -> BodyParams:
+    """The start pose (B=1) as the pipeline places it: soles on the ground at start_xy, facing start_facing."""
+    return start_pose(bm, pose_name, phenotype=phenotype.reshape(1, 6), position=start_xy,
+                      yaw=facing_yaw(np.asarray(start_facing)))
+
+
 def motion_cost(markers: torch.Tensor, support_box: np.ndarray) -> float:
     """How far one infilled motion goes into the support, in metres: markers (T, N, 3) world,
     support_box (2, 3) AABB -> the summed per-frame deepest marker inside it."""
@@ -279,12 +286,9 @@ class Pipeline:
         t0 = time.perf_counter()
         # the start pose shares the grasp's body shape; it faces the object from the start position
         world = inp.world(bm.device)
-        yaw = facing_yaw(np.asarray(inp.start_facing))
-        markers_all, contacts_all, starts = [], [], []
-        for i in range(n):
-            s = start_pose(bm, self.cfg.start_pose, phenotype=end.phenotype[i:i + 1].detach(),
-                           position=inp.start_xy, yaw=yaw)
-            starts.append(s)
+        markers_all, contacts_all = [], []
+        starts = [start_body(bm, self.cfg.start_pose, end.phenotype[i:i + 1].detach(), inp.start_xy, inp.start_facing)
+                  for i in range(n)]
         for i in range(n):
             m, c = self.infill(starts[i], end.index(slice(i, i + 1)), 1, seed + i, inp.support_box)
             markers_all.append(m[0])

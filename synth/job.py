@@ -76,15 +76,12 @@ def _start_points(bm, pose_name: str, phen: np.ndarray, stride: int = 4) -> np.n
     """(k * V / stride, 3) world vertices of the start pose for each body shape (as saga.pipeline places it)."""
     import torch
 
-    from saga.body.poses import facing_yaw, start_pose
-    from saga.pipeline import PipelineInputs
+    from saga.pipeline import start_body
 
-    yaw = facing_yaw(np.asarray(PipelineInputs.start_facing))
     out = []
     with torch.no_grad():
         for ph in phen:
-            p = start_pose(bm, pose_name, phenotype=torch.as_tensor(ph, dtype=torch.float32).reshape(1, 6),
-                           position=PipelineInputs.start_xy, yaw=yaw)
+            p = start_body(bm, pose_name, torch.as_tensor(ph, dtype=torch.float32))
             out.append(bm.vertices(p)[0, ::stride].cpu().numpy())
     return np.concatenate(out).astype(np.float64)
 
