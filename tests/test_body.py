@@ -46,6 +46,45 @@ def test_matches_anny_forward(bm):
     assert torch.allclose(ref["vertices"], out.vertices, atol=1e-5)
 
 
+def test_kinematics_matches_anny_and_its_gradients(bm):
+    """saga.body.kinematics (matmul FK) against Anny's forward_kinematic: poses, transforms, gradients."""
+    from anny.utils import kinematics
+
+    m = bm.anny
+    p = _random_params(3, seed=4)
+    rest = bm.rest_bones(bm.blend_coeffs(p.phenotype)).detach()
+    outs = []
+    for ours in (True, False):
+        q = p.detach().requires_grad_()
+        r = rest.clone().requires_grad_()
+        if ours:
+            T, W = bm.kinematics(q, r)
+        else:
+            T, W = kinematics.forward_kinematic((m.kinematic_chain_levels, m.kinematic_chain_indices), r,
+                                                bm.delta_transforms(q), "local-bone", m.reference_bone_orientations)
+        (T[..., :3, :].sin().sum() + W[..., :3, :].square().sum()).backward()
+        outs.append((T, W, r.grad, q.body_pose.grad, q.global_orient.grad, q.transl.grad))
+    for a, b in zip(*outs):
+        assert torch.allclose(a, b, atol=2e-5), (a - b).abs().max()
+
+
+def test_gradients_match_anny(bm):
+    """The hand-written backward passes (skinning apply, sparse blend, kinematics, phenotype
+    coefficients) give Anny's own autograd gradients."""
+    p = _random_params(2, seed=5)
+    ids = torch.arange(0, bm.num_vertices, 7)
+    w = torch.randn(2, ids.numel(), 3, generator=torch.Generator().manual_seed(1))
+    q = p.detach().requires_grad_()
+    ((bm(q, vertex_ids=ids).vertices * w).sum()).backward()
+    r = p.detach().requires_grad_()
+    ref = bm.anny(pose_parameters=bm.delta_transforms(r), phenotype_kwargs=r.phenotype,
+                  pose_parameterization="local-bone")["vertices"][:, ids]
+    (ref * w).sum().backward()
+    for name in ("transl", "global_orient", "body_pose", "right_hand", "phenotype"):
+        a, b = getattr(q, name).grad, getattr(r, name).grad
+        assert torch.allclose(a, b, rtol=1e-3, atol=1e-3 * float(b.abs().max())), name
+
+
 def test_subset_equals_full(bm):
     p = _random_params(2, seed=2)
     full = bm(p, full=True).vertices

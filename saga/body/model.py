@@ -161,6 +161,33 @@ class _ApplyBlended(torch.autograd.Function):
         return gA, gx
 
 
+class _Blend(torch.autograd.Function):
+    """W (Vs, J) dense skinning rows @ X (J, C) -> (Vs, C), backward through Wt, the same rows
+    transposed as a sparse CSR matrix (2.5 bones per vertex: 5-10x faster than the dense GEMM;
+    the forward stays dense, faster on CPU than CSR with its thousands of short rows)."""
+
+    @staticmethod
+    def forward(ctx, X: torch.Tensor, W: torch.Tensor, Wt: torch.Tensor) -> torch.Tensor:
+        ctx.save_for_backward(Wt)
+        return W @ X
+
+    @staticmethod
+    def backward(ctx, g: torch.Tensor):
+        (Wt,) = ctx.saved_tensors
+        return Wt @ g.contiguous(), None, None
+
+
+def _sparse_t(W: torch.Tensor) -> torch.Tensor:
+    """(Vs, J) -> its transpose as CSR (dense where the device has no CSR matmul)."""
+    import warnings
+
+    if W.device.type not in ("cpu", "cuda"):
+        return W.t().contiguous()
+    with warnings.catch_warnings():  # "sparse CSR support is in beta": we use only CSR @ dense
+        warnings.simplefilter("ignore", UserWarning)
+        return W.t().contiguous().to_sparse_csr()
+
+
 @functools.lru_cache(maxsize=4)
 def _anny(device_str: str):
     import anny  # noqa: deferred: a minute on the very first build, then cached in ~/.cache/anny
@@ -190,6 +217,11 @@ class BodyModel(torch.nn.Module):
         W.scatter_add_(1, m.vertex_bone_indices.long().cpu(), m.vertex_bone_weights.float().cpu())
         self.register_buffer("skin_weights", W, persistent=False)
         self._row_cache: dict = {}  # see _rows
+        from saga.body.kinematics import Chain
+
+        # None: this Anny build has no fixed reference orientations; its own kinematics is used
+        self._chain = None if m.reference_bone_orientations is None else Chain(
+            m.kinematic_chain_levels, m.kinematic_chain_indices, m.reference_bone_orientations)
         self.to(device)
         self._factor_idx = self._phenotype_factor_index()
 
@@ -199,6 +231,8 @@ class BodyModel(torch.nn.Module):
         out = super()._apply(fn, *args, **kwargs)
         if getattr(self, "_factor_idx", None) is not None:
             self._factor_idx = self._factor_idx.to(self.device)
+        if getattr(self, "_chain", None) is not None:
+            self._chain.to(self.device)
         return out
 
     # --- sizes -----------------------------------------------------------------
@@ -320,21 +354,40 @@ class BodyModel(torch.nn.Module):
         return self._cached(("cat", _key(vertex_ids), _key(marker_ids), all_vertices),
                             lambda: (vertex_ids, marker_ids, torch.cat(parts)))[-1]
 
-    def delta_transforms(self, p: BodyParams) -> torch.Tensor:
-        """BodyParams -> (B, J, 4, 4) Anny 'local-bone' deltas (root: its world pose)."""
+    def delta_rotations(self, p: BodyParams) -> torch.Tensor:
+        """BodyParams -> (B, J, 3, 3) Anny 'local-bone' delta rotations (root: its world orientation)."""
         B = p.batch_size
-        J = self.num_joints
-        R = torch.eye(3, dtype=p.transl.dtype, device=p.transl.device).repeat(B, J, 1, 1)
+        R = torch.eye(3, dtype=p.transl.dtype, device=p.transl.device).repeat(B, self.num_joints, 1, 1)
         R[:, 0] = rot6d_to_matrix(p.global_orient)
         R[:, self.body_idx] = axis_angle_to_matrix(p.body_pose)
         R[:, self.lhand_idx] = axis_angle_to_matrix(p.left_hand)
         R[:, self.rhand_idx] = axis_angle_to_matrix(p.right_hand)
         R[:, self.eye_idx] = axis_angle_to_matrix(p.eyes)
-        D = torch.zeros(B, J, 4, 4, dtype=R.dtype, device=R.device)
+        return R
+
+    def delta_transforms(self, p: BodyParams) -> torch.Tensor:
+        """BodyParams -> (B, J, 4, 4) Anny 'local-bone' deltas (root: its world pose), Anny's own input."""
+        R = self.delta_rotations(p)
+        D = torch.zeros(*R.shape[:2], 4, 4, dtype=R.dtype, device=R.device)
         D[..., :3, :3] = R
         D[:, 0, :3, 3] = p.transl
         D[..., 3, 3] = 1.0
         return D
+
+    def kinematics(self, p: BodyParams, rest: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Pose and (B or 1, J, 4, 4) rest bone poses -> (skinning transforms, posed bone poses), each
+        (B, J, 4, 4): Anny's 'local-bone' forward kinematics (saga.body.kinematics)."""
+        from saga.body.kinematics import forward_kinematics
+
+        B = p.batch_size
+        rest = rest.expand(B, -1, -1, -1)
+        if self._chain is None:
+            from anny.utils import kinematics
+
+            m = self.anny
+            return kinematics.forward_kinematic((m.kinematic_chain_levels, m.kinematic_chain_indices), rest,
+                                                self.delta_transforms(p), "local-bone", m.reference_bone_orientations)
+        return forward_kinematics(self._chain, rest[..., :3, :3], rest[..., :3, 3], self.delta_rotations(p), p.transl)
 
     def shape(self, phenotype: torch.Tensor) -> dict:
         """Precompute what depends on the body shape only (phenotype (1, 6) or (B, 6)); pass it as
@@ -344,19 +397,13 @@ class BodyModel(torch.nn.Module):
 
     def pose(self, p: BodyParams, coeffs: Optional[torch.Tensor] = None, shape: Optional[dict] = None):
         """-> (skinning transforms (B, J, 4, 4), posed bone poses (B, J, 4, 4), coeffs)."""
-        from anny.utils import kinematics
-
-        m = self.anny
         if shape is not None:
             coeffs, rest = shape["coeffs"], shape["rest_bones"]
         else:
             if coeffs is None:
                 coeffs = self.blend_coeffs(p.phenotype)
             rest = self.rest_bones(coeffs)
-        D = self.delta_transforms(p)
-        rest = rest.expand(D.shape[0], -1, -1, -1)
-        T, W = kinematics.forward_kinematic((m.kinematic_chain_levels, m.kinematic_chain_indices), rest, D,
-                                            "local-bone", m.reference_bone_orientations)
+        T, W = self.kinematics(p, rest)
         return T, W, coeffs
 
     def skin(self, T: torch.Tensor, rest_v: torch.Tensor, vertex_ids: Optional[torch.Tensor]) -> torch.Tensor:
@@ -366,8 +413,9 @@ class BodyModel(torch.nn.Module):
         applies them with a hand-written backward (autograd's broadcast-and-reduce graph of the
         same few elementwise ops was 2x slower on CPU)."""
         Wv = self.skin_weights if vertex_ids is None else self._rows(vertex_ids)[2]
+        Wt = self._cached(("Wt", _key(vertex_ids)), lambda: (vertex_ids, _sparse_t(Wv)))[1]
         B, J = T.shape[:2]
-        A = (Wv @ T[:, :, :3, :].permute(1, 0, 2, 3).reshape(J, B * 12)).reshape(Wv.shape[0], B, 3, 4)
+        A = _Blend.apply(T[:, :, :3, :].permute(1, 0, 2, 3).reshape(J, B * 12), Wv, Wt).reshape(Wv.shape[0], B, 3, 4)
         return _ApplyBlended.apply(A, rest_v)
 
     @torch.no_grad()

@@ -175,13 +175,8 @@ class Evaluator:
             out = bm(p, vertex_ids=self.ids)
             v, poses, T = out.vertices, out.bone_poses, out.bone_transforms
         else:
-            from anny.utils import kinematics
-
-            m = bm.anny
             rest, rv = self._cache
-            D = bm.delta_transforms(p)
-            T, poses = kinematics.forward_kinematic((m.kinematic_chain_levels, m.kinematic_chain_indices),
-                                                    rest, D, "local-bone", m.reference_bone_orientations)
+            T, poses = bm.kinematics(p, rest)
             v = bm.skin(T, rv, self.ids)
         self.last_transforms = T  # (B, J, 4, 4): for normals of the evaluated vertices
         return dict(zip(self.names, torch.split(v, self.sizes, dim=1))), poses
