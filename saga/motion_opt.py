@@ -24,7 +24,9 @@ End of the motion (added): the last frame is the grasp and stays fixed, but the 
 before it fit the infilled markers, which need not lead into the grasp (up to 19 cm hand
 jumps on the last transition). The last `blend_frames` frames are pulled towards the
 grasp pose with a smoothstep ramp, and a hinge on the per-frame hand-vertex displacement
-(above `max_hand_step`) removes the remaining jumps.
+(above `max_hand_step`) removes the remaining jumps; a stiff second hinge just under the 5 cm
+target (`hand_barrier_step`) holds where the soft one lost to marker fit and support clearance
+(a YCB left hand rounding a pedestal's corner stepped 5.3 cm).
 
 Motion smoothness: instead of the paper's pretrained motion-autoencoder latent we
 use an explicit acceleration prior (squared second differences) on the markers and
@@ -86,6 +88,11 @@ class MotionOptConfig:
     blend_frames: int = 10
     w_hand_jump: float = 1.0e4  # hinge on per-frame hand-vertex displacement above max_hand_step
     max_hand_step: float = 0.03  # m/frame (the target is <= 5 cm at 30 fps)
+    # a stiff second hinge just below the target: the soft one above trades a rare 5 cm step
+    # (a hand rounding the support's corner) against marker fit and support clearance
+    w_hand_barrier: float = 1.0e6
+    hand_barrier_step: float = 0.045  # m/frame
+    barrier_from: float = 0.7  # fraction of stage 2 after which the stiff hinge is on
     colli_sigma: float = 0.001  # tolerated penetration (m)
     palm_radius: float = 0.01
     contact_frames: int = 5
@@ -255,6 +262,17 @@ def stance_labels(centroid: torch.Tensor, lowest: torch.Tensor, contact: torch.T
     return planted.to(c.device)
 
 
+def hand_step_penalty(dh: torch.Tensor, cfg: MotionOptConfig, barrier: bool = True) -> torch.Tensor:
+    """(T-1, n, 3) per-frame hand-vertex displacements -> scalar: a soft hinge above
+    `max_hand_step` plus a stiff one above `hand_barrier_step`, squared, summed over vertices,
+    averaged over frames."""
+    step = dh.norm(dim=-1)
+    out = cfg.w_hand_jump * torch.relu(step - cfg.max_hand_step).square().sum(-1).mean()
+    if barrier and cfg.w_hand_barrier > 0:
+        out = out + cfg.w_hand_barrier * torch.relu(step - cfg.hand_barrier_step).square().sum(-1).mean()
+    return out
+
+
 class GraspMotionOpt:
     """Batched GraspMotion-Opt over all frames of one sequence.
 
@@ -372,7 +390,7 @@ class GraspMotionOpt:
                 dh = vh[1:] - vh[:-1]
                 L["hand_smooth"] = cfg.w_hand_smooth * dh.square().sum(-1).mean()
                 # no jumps: a hinge on each hand vertex's per-frame displacement
-                L["hand_jump"] = cfg.w_hand_jump * torch.relu(dh.norm(dim=-1) - cfg.max_hand_step).square().sum(-1).mean()
+                L["hand_jump"] = hand_step_penalty(dh, cfg, barrier_on)
                 # E_skat (the paper's hinge) on the planted-foot labels; 3D velocity, as the skating metric
                 vel = (vf[1:] - vf[:-1]).norm(dim=-1)  # (T-1, n_f) foot vertex displacement per frame
                 L["skate"] = cfg.w_skate * (skate_w * torch.relu(vel - cfg.skate_sigma)).sum(-1).mean()
@@ -393,6 +411,7 @@ class GraspMotionOpt:
         stats: dict[str, list] = {"stage1": [], "stage2": []}
         t0 = time.perf_counter()
         planted = None
+        barrier_on = False
         for stage, steps, lr in ((1, cfg.steps1, cfg.lr1), (2, cfg.steps2, cfg.lr2)):
             if steps <= 0:
                 continue
@@ -431,6 +450,7 @@ class GraspMotionOpt:
                 if stage == 2 and cfg.lr2_tail and it == int((1 - cfg.tail_frac) * steps):
                     for g in opt.param_groups:  # added: Adam at 0.005 keeps the feet dithering by ~mm/frame
                         g["lr"] = cfg.lr2_tail
+                barrier_on = stage == 2 and it >= int(cfg.barrier_from * steps)
                 opt.zero_grad(set_to_none=True)
                 loss, L = step_loss(stage)
                 if not torch.isfinite(loss):

@@ -187,6 +187,31 @@ def test_motion_opt_has_no_hand_jumps(glide_run):
     assert (v[1:, hand] - v[:-1, hand]).norm(dim=-1).max() <= 0.05
 
 
+def test_hand_step_penalty_is_stiff_just_under_the_target():
+    """The soft hinge starts at max_hand_step; above hand_barrier_step (under the 5 cm target) a
+    stiff one joins: at 5 cm the pull back is over 25x the soft hinge's alone."""
+    from dataclasses import replace
+
+    from saga.motion_opt import hand_step_penalty
+
+    cfg = MotionOptConfig()
+    assert cfg.max_hand_step < cfg.hand_barrier_step < 0.05
+
+    def grad_at(step, c=cfg):
+        dh = torch.tensor([[[step, 0.0, 0.0]]], requires_grad=True)
+        hand_step_penalty(dh, c).backward()
+        return float(dh.grad[0, 0, 0])
+
+    assert grad_at(cfg.max_hand_step - 0.001) == 0.0
+    assert grad_at(cfg.hand_barrier_step - 0.001) == grad_at(cfg.hand_barrier_step - 0.001, replace(cfg, w_hand_barrier=0.0)) > 0
+    assert grad_at(0.05) > 25 * grad_at(0.05, replace(cfg, w_hand_barrier=0.0))
+    # off in the first part of stage 2 (barrier_from): from step 0 its gradient spikes inflated Adam's
+    # second moments and the feet stopped converging (YCB skating 0.019 -> 0.099)
+    assert 0.0 < cfg.barrier_from < 1.0
+    dh = torch.tensor([[[0.05, 0.0, 0.0]]])
+    assert hand_step_penalty(dh, cfg, barrier=False) == hand_step_penalty(dh, replace(cfg, w_hand_barrier=0.0))
+
+
 def test_motion_opt_keeps_the_body_out_of_the_support():
     """A pedestal beside the path clips the torso of the straight glide; GraspMotion-Opt's support
     term on the body moves it out (the YCB run had legs and torsos walking through pedestals)."""
@@ -205,6 +230,8 @@ def test_motion_opt_keeps_the_body_out_of_the_support():
         return float((-box_sdf(v, obj.support_center, obj.support_half)).max())
 
     assert depth(_lerp_params(start, end, 31)) > 0.04  # the straight glide goes 4+ cm into it
-    params, info = GraspMotionOpt(bm, MotionOptConfig(steps1=20, steps2=60)).run(inp)
+    # the default step counts: at 20 + 60 steps the result sat at the 2 cm edge (1.4 cm, then 2.8 cm
+    # after a float-level change in the kinematics); converged it is under 1 cm
+    params, info = GraspMotionOpt(bm, MotionOptConfig()).run(inp)
     assert "support" in info["losses"]["stage2"][-1]
-    assert depth(params) < 0.02
+    assert depth(params) < 0.01
