@@ -114,6 +114,8 @@ class PipelineInputs:
     start_facing: tuple[float, float] = (0.0, -1.0)
     phenotypes: Optional[np.ndarray] = None  # (n, 6) body shapes for the bootstrap synthesizer
     grasp_object: Any = None  # saga.grasp.synthesize.GraspObject, for the bootstrap synthesizer
+    mesh_vertices: Optional[np.ndarray] = None  # (Vo, 3) object mesh, canonical frame: whole-body volume check
+    mesh_faces: Optional[np.ndarray] = None  # (Fo, 3)
 
     def world(self, device="cpu") -> ObjectGeometry:
         """The object as GraspMotion-Opt sees it: world points/normals, SDF through the pose, support box."""
@@ -203,6 +205,7 @@ class Pipeline:
             params, info = grasp_pose_opt(self.bm, geom, markers.to(self.bm.device), mc.to(self.bm.device),
                                           oc.to(self.bm.device), None, cfg)
             lab = grasp_labels(self.bm, params, geom)
+            self._check_body_volume(lab, params, inp, np.ones(m, bool))
             near = _near_side(self.bm, params, inp.start_xy, ctr) if self.cfg.prefer_near_side else None
             pick, gi = _pick_candidates(lab, np.ones(m, bool), n, c, near)
             t["grasp_opt"] = time.perf_counter() - t1
@@ -228,6 +231,7 @@ class Pipeline:
             params, cands, info = synthesize_batch(self.bm, inp.grasp_object, poses, boxes, phen, rng, cfg, near_xy)
             lab = grasp_labels(self.bm, params, info["geom"])
             valid = info["valid"].cpu().numpy()
+            self._check_body_volume(lab, params, inp, valid)
             near = _near_side(self.bm, params, inp.start_xy, inp.pose[:2, 3]) if self.cfg.prefer_near_side else None
             pick, gi = _pick_candidates(lab, valid, n, c, near)
             t["grasp"] = 0.0
@@ -237,6 +241,34 @@ class Pipeline:
             return (params.index(sel).detach(), lab["marker_contact"][pick].astype(np.float32),
                     lab["object_contact"][pick].astype(np.float32), {"timings": t, "info": gi})
         raise ValueError(f"unknown grasp_source {self.cfg.grasp_source!r} (vae, bootstrap)")
+
+    def _check_body_volume(self, lab: dict, params: BodyParams, inp: PipelineInputs, valid: np.ndarray) -> None:
+        """The filter's volume is the right hand's; `synth eval` (as the paper) measures the whole
+        body's. For the candidates that pass the filter, body ∩ object is measured exactly (mesh
+        boolean, saga.metrics) and replaces the volume when larger; over MAX_VOLUME the candidate
+        is rejected (a built-in plate grasp passed at 2.3 cm³, most of it in the forearm).
+        Edits lab in place; a no-op without inp.mesh_vertices."""
+        if inp.mesh_vertices is None or inp.mesh_faces is None:
+            return
+        from saga.grasp.labels import MAX_VOLUME
+        from saga.metrics import interpenetration_volume
+
+        idx = np.flatnonzero(lab["accepted"] & valid)
+        if not len(idx):
+            return
+        pose = np.asarray(inp.pose, np.float64)
+        ov = np.asarray(inp.mesh_vertices, np.float64) @ pose[:3, :3].T + pose[:3, 3]
+        with torch.no_grad():
+            V = self.bm(params.index(torch.as_tensor(idx)), full=True).vertices.cpu().numpy()
+        faces = self.bm.faces.cpu().numpy()
+        lab["body_volume_cm3"] = np.zeros(len(lab["accepted"]))
+        for k, j in enumerate(idx):
+            vol = interpenetration_volume(V[k], faces, ov, inp.mesh_faces)
+            lab["body_volume_cm3"][j] = vol
+            lab["volume_cm3"][j] = max(float(lab["volume_cm3"][j]), vol)
+            if vol > MAX_VOLUME:
+                lab["accepted"][j] = False
+                lab["reason"][j] = "penetration_volume"
 
     # ------------------------------------------------------------------ stage 2
     def infill(self, start: BodyParams, end: BodyParams, n: int, seed: int,

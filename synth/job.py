@@ -125,7 +125,8 @@ def compute_group(cfg: GenerateConfig, group: int, indices: list[int]) -> list:
             box = placement.support.world_mesh().bounds.astype(np.float32)
         inp = PipelineInputs(object_id=obj.id, points=obj.points, normals=obj.normals, sdf=sdf,
                              pose=placement.transform.astype(np.float32), height=float(placement.height),
-                             support_box=box, phenotypes=phen, grasp_object=gobj)
+                             support_box=box, phenotypes=phen, grasp_object=gobj,
+                             mesh_vertices=obj.vertices, mesh_faces=obj.faces)
         torch.manual_seed(seed)
         results = pipe.run(inp, n=len(group_indices), seed=seed)
         # a placement where no sample can be grasped is redrawn (same generator: deterministic)

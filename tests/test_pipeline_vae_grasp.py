@@ -78,6 +78,33 @@ def test_near_side_is_the_side_of_the_start():
     assert near.tolist() == [True, False]
 
 
+def test_body_volume_check_rejects_an_object_in_the_body():
+    """The filter measures the right hand's volume; a candidate with the object in its thigh passes
+    it, and the whole-body check (the eval's exact measure) rejects it; the clear one is kept."""
+    import trimesh
+
+    from saga.body.model import BodyParams
+    from saga.body.poses import start_pose
+
+    bm = BodyModel()
+    ps = [start_pose(bm, "relaxed", position=(0.0, y)) for y in (0.0, 1.0)]  # the second 1 m away
+    params = BodyParams.cat(ps)
+    with torch.no_grad():
+        thigh = bm(ps[0]).joints[0, bm.joint_index("upperleg02.L")].numpy()
+    box = trimesh.creation.box(extents=(0.04, 0.04, 0.04))
+    pose = np.eye(4, dtype=np.float32)
+    pose[:3, 3] = thigh  # a 4 cm cube around the mid-thigh joint: inside the leg
+    inp = PipelineInputs(object_id="cube", points=np.zeros((1, 3)), normals=np.zeros((1, 3)), sdf=None,
+                         pose=pose, height=float(thigh[2]), mesh_vertices=np.asarray(box.vertices),
+                         mesh_faces=np.asarray(box.faces))
+    lab = {"accepted": np.array([True, True]), "volume_cm3": np.zeros(2, np.float32),
+           "reason": np.array(["", ""], dtype=object)}
+    Pipeline(bm, config=PipelineConfig(grasp_source="bootstrap", motion_source="linear"))._check_body_volume(lab, params, inp, np.ones(2, bool))
+    assert lab["accepted"].tolist() == [False, True]
+    assert lab["reason"][0] == "penetration_volume" and lab["volume_cm3"][0] > 30.0
+    assert lab["body_volume_cm3"][1] == 0.0 and lab["volume_cm3"][1] == 0.0
+
+
 def test_infill_keeps_the_motion_least_into_the_support():
     from saga.body.poses import start_pose
     from saga.pipeline import motion_cost
