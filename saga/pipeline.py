@@ -263,7 +263,9 @@ class Pipeline:
         faces = self.bm.faces.cpu().numpy()
         lab["body_volume_cm3"] = np.zeros(len(lab["accepted"]))
         for k, j in enumerate(idx):
-            vol = interpenetration_volume(V[k], faces, ov, inp.mesh_faces)
+            # exact for watertight meshes (0.04 s); an open mesh falls back to voxels, at 2 mm
+            # (2.4 s for a 16 cm overlap, 1 mm took 20 s per candidate)
+            vol = interpenetration_volume(V[k], faces, ov, inp.mesh_faces, pitch=0.002)
             lab["body_volume_cm3"][j] = vol
             lab["volume_cm3"][j] = max(float(lab["volume_cm3"][j]), vol)
             if vol > MAX_VOLUME:

@@ -103,6 +103,13 @@ def test_body_volume_check_rejects_an_object_in_the_body():
     assert lab["accepted"].tolist() == [False, True]
     assert lab["reason"][0] == "penetration_volume" and lab["volume_cm3"][0] > 30.0
     assert lab["body_volume_cm3"][1] == 0.0 and lab["volume_cm3"][1] == 0.0
+    # an open mesh (one face missing) takes the voxel path and is rejected as well
+    inp.mesh_faces = np.asarray(box.faces)[1:]
+    lab = {"accepted": np.array([True, True]), "volume_cm3": np.zeros(2, np.float32),
+           "reason": np.array(["", ""], dtype=object)}
+    Pipeline(bm, config=PipelineConfig(grasp_source="bootstrap", motion_source="linear"))._check_body_volume(
+        lab, params, inp, np.ones(2, bool))
+    assert lab["accepted"].tolist() == [False, True] and lab["volume_cm3"][0] > 30.0
 
 
 def test_infill_keeps_the_motion_least_into_the_support():
