@@ -26,7 +26,9 @@ jumps on the last transition). The last `blend_frames` frames are pulled towards
 grasp pose with a smoothstep ramp, and a hinge on the per-frame hand-vertex displacement
 (above `max_hand_step`) removes the remaining jumps; a stiff second hinge just under the 5 cm
 target (`hand_barrier_step`) holds where the soft one lost to marker fit and support clearance
-(a YCB left hand rounding a pedestal's corner stepped 5.3 cm).
+(a YCB left hand rounding a pedestal's corner stepped 5.3 cm). It joins for the last 30% of
+stage 2 only (`barrier_from`): from the first step its gradient spikes inflated Adam's second
+moments and the feet stopped converging (YCB skating 0.019 -> 0.099).
 
 Motion smoothness: instead of the paper's pretrained motion-autoencoder latent we
 use an explicit acceleration prior (squared second differences) on the markers and
