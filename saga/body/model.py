@@ -34,6 +34,7 @@ from typing import Optional, Sequence
 import numpy as np
 import torch
 
+from saga.body.kinematics import Chain, forward_kinematics
 from saga.body.rotations import axis_angle_to_matrix, matrix_to_rot6d, rot6d_to_matrix
 
 FORWARD = np.array([0.0, -1.0, 0.0])  # body facing in its rest frame
@@ -217,8 +218,6 @@ class BodyModel(torch.nn.Module):
         W.scatter_add_(1, m.vertex_bone_indices.long().cpu(), m.vertex_bone_weights.float().cpu())
         self.register_buffer("skin_weights", W, persistent=False)
         self._row_cache: dict = {}  # see _rows
-        from saga.body.kinematics import Chain
-
         # None: this Anny build has no fixed reference orientations; its own kinematics is used
         self._chain = None if m.reference_bone_orientations is None else Chain(
             m.kinematic_chain_levels, m.kinematic_chain_indices, m.reference_bone_orientations)
@@ -377,8 +376,6 @@ class BodyModel(torch.nn.Module):
     def kinematics(self, p: BodyParams, rest: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Pose and (B or 1, J, 4, 4) rest bone poses -> (skinning transforms, posed bone poses), each
         (B, J, 4, 4): Anny's 'local-bone' forward kinematics (saga.body.kinematics)."""
-        from saga.body.kinematics import forward_kinematics
-
         B = p.batch_size
         rest = rest.expand(B, -1, -1, -1)
         if self._chain is None:
