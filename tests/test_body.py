@@ -139,13 +139,43 @@ def test_blended_skinning_backward_matches_autograd():
     from saga.body.model import _ApplyBlended
 
     g = torch.Generator().manual_seed(0)
-    A = torch.randn(5, 2, 3, 4, dtype=torch.float64, generator=g, requires_grad=True)
+    A = torch.randn(5, 12, 2, dtype=torch.float64, generator=g, requires_grad=True)  # (Vs, 12, B)
     x = torch.randn(2, 5, 3, dtype=torch.float64, generator=g, requires_grad=True)
     assert torch.autograd.gradcheck(_ApplyBlended.apply, (A, x))
     x1 = torch.randn(1, 5, 3, dtype=torch.float64, generator=g, requires_grad=True)
     assert torch.autograd.gradcheck(lambda a, y: _ApplyBlended.apply(a, y.expand(2, -1, -1)), (A, x1))
-    ref = torch.einsum("vbij,bvj->bvi", A[..., :3], x) + A[..., 3].transpose(0, 1)
+    M = A.permute(2, 0, 1).reshape(2, 5, 3, 4)  # (B, Vs, 3, 4)
+    ref = torch.einsum("bvij,bvj->bvi", M[..., :3], x) + M[..., 3]
     assert torch.allclose(_ApplyBlended.apply(A, x), ref)
+
+
+def test_special_procrustes_is_the_nearest_rotation_with_its_exact_gradient(bm):
+    """The closed-form special Procrustes equals the SVD solution (det +1 also where det M < 0,
+    on random matrices and on Anny's blended rest orientations, singular values down to 1e-4),
+    its analytic backward passes gradcheck, and agrees with roma's autograd in float32."""
+    import roma
+
+    from saga.body.rotations import _svd_special_procrustes, special_procrustes
+
+    g = torch.Generator().manual_seed(0)
+    M = torch.randn(500, 3, 3, dtype=torch.float64, generator=g)
+    assert (torch.det(M) < 0).any()
+    R = special_procrustes(M)
+    assert torch.allclose(R, _svd_special_procrustes(M), atol=1e-10)
+    assert torch.allclose(torch.det(R), torch.ones(500, dtype=torch.float64), atol=1e-10)
+    m = bm.anny
+    c = torch.rand(16, m.bone_orientation_blendshapes.shape[0], generator=g)
+    MA = (m.bone_template_orientation_matrices[None]
+          + torch.einsum("ba,akij->bkij", c / c.sum(1, keepdim=True), m.bone_orientation_blendshapes)).detach()
+    assert (special_procrustes(MA.double()) - _svd_special_procrustes(MA.double())).abs().max() < 1e-9
+    assert (special_procrustes(MA) - roma.special_procrustes(MA)).abs().max() < 1e-5
+    X = torch.randn(6, 3, 3, dtype=torch.float64, generator=g, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda x: special_procrustes(x, gradient_eps=1e-12), (X,))
+    XA = MA[:4].clone().requires_grad_()
+    G = torch.randn(XA.shape, generator=g)
+    ours = torch.autograd.grad((special_procrustes(XA) * G).sum(), XA)[0]
+    ref = torch.autograd.grad((roma.special_procrustes(XA) * G).sum(), XA)[0]
+    assert (ours - ref).abs().max() < 1e-3 * ref.abs().max()
 
 
 def test_blend_coeffs_match_anny_values_and_gradients(bm):

@@ -35,7 +35,7 @@ import numpy as np
 import torch
 
 from saga.body.kinematics import Chain, forward_kinematics
-from saga.body.rotations import axis_angle_to_matrix, matrix_to_rot6d, rot6d_to_matrix
+from saga.body.rotations import axis_angle_to_matrix, matrix_to_rot6d, rot6d_to_matrix, special_procrustes
 
 FORWARD = np.array([0.0, -1.0, 0.0])  # body facing in its rest frame
 UP = np.array([0.0, 0.0, 1.0])
@@ -132,33 +132,38 @@ def _key(ids: Optional[torch.Tensor]):
 
 
 class _ApplyBlended(torch.autograd.Function):
-    """v = A[..., :3] x + A[..., 3] per vertex: A (Vs, B, 3, 4) blended transforms, x (B, Vs, 3)
-    rest vertices -> (B, Vs, 3). In-place multiply-adds, no broadcast reductions."""
+    """v = A[:, :3] x + A[:, 3] per vertex: A (Vs, 12, B) blended 3x4 transforms (row-major
+    entries, batch last), x (B, Vs, 3) rest vertices -> (B, Vs, 3). Batch-last rows keep every
+    elementwise op's inner loop B long (a trailing 3 or 4 made them ~5x slower on CPU)."""
 
     @staticmethod
     def forward(ctx, A: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-        xt = x.transpose(0, 1)
-        v = A[..., 3].clone()
-        for k in range(3):
-            v.addcmul_(A[..., k], xt[..., k:k + 1])
-        ctx.save_for_backward(A, x)
-        return v.transpose(0, 1)
+        # (Vs, 3, B), or (Vs, 3, 1) for a rest shape shared by the batch (expanded, stride 0)
+        xt = x[:1].permute(1, 2, 0).contiguous() if x.stride(0) == 0 else x.permute(1, 2, 0).contiguous()
+        v = A.new_empty(A.shape[0], 3, A.shape[2])
+        for i in range(3):
+            r = 4 * i
+            torch.addcmul(A[:, r + 3], A[:, r], xt[:, 0], out=v[:, i])
+            v[:, i].addcmul_(A[:, r + 1], xt[:, 1]).addcmul_(A[:, r + 2], xt[:, 2])
+        ctx.save_for_backward(A, xt)
+        return v.permute(2, 0, 1)  # a view: consumers gather rows, and the backward gets (Vs, 3, B) back
 
     @staticmethod
     def backward(ctx, g: torch.Tensor):
-        A, x = ctx.saved_tensors
-        gt = g.transpose(0, 1).contiguous()  # (Vs, B, 3)
+        A, xt = ctx.saved_tensors
+        gt = g.permute(1, 2, 0).contiguous()  # (Vs, 3, B)
         gA = gx = None
         if ctx.needs_input_grad[0]:
             gA = torch.empty_like(A)
-            torch.mul(gt[..., :, None], x.transpose(0, 1)[..., None, :], out=gA[..., :3])
-            gA[..., 3] = gt
+            for i in range(3):
+                torch.mul(gt[:, i, None], xt, out=gA[:, 4 * i:4 * i + 3])
+                gA[:, 4 * i + 3] = gt[:, i]
         if ctx.needs_input_grad[1]:
             gx = torch.empty_like(gt)
             for k in range(3):
-                torch.mul(A[..., 0, k], gt[..., 0], out=gx[..., k])
-                gx[..., k].addcmul_(A[..., 1, k], gt[..., 1]).addcmul_(A[..., 2, k], gt[..., 2])
-            gx = gx.transpose(0, 1)
+                torch.mul(A[:, k], gt[:, 0], out=gx[:, k])
+                gx[:, k].addcmul_(A[:, 4 + k], gt[:, 1]).addcmul_(A[:, 8 + k], gt[:, 2])
+            gx = gx.permute(2, 0, 1)
         return gA, gx
 
 
@@ -306,7 +311,7 @@ class BodyModel(torch.nn.Module):
         heads = m.template_bone_heads[None] + torch.einsum("bk,kjc->bjc", coeffs, m.bone_heads_blendshapes)
         M = m.bone_template_orientation_matrices[None] + torch.einsum("ba,akij->bkij", coeffs,
                                                                        m.bone_orientation_blendshapes)
-        R = roma.special_procrustes(M)
+        R = special_procrustes(M)  # roma's, ~2x faster on CPU (see saga.body.rotations)
         if m.rest_orientation_refiner is not None:
             R = m.rest_orientation_refiner(R, heads)
         P = roma.Rigid(linear=R, translation=heads).to_homogeneous()
@@ -406,13 +411,14 @@ class BodyModel(torch.nn.Module):
     def skin(self, T: torch.Tensor, rest_v: torch.Tensor, vertex_ids: Optional[torch.Tensor]) -> torch.Tensor:
         """Linear blend skinning of (B, Vs, 3) rest vertices with (B, J, 4, 4) transforms.
 
-        One GEMM blends the bone transforms per vertex into (Vs, B, 3, 4); `_ApplyBlended`
+        One GEMM blends the bone transforms per vertex into (Vs, 12, B); `_ApplyBlended`
         applies them with a hand-written backward (autograd's broadcast-and-reduce graph of the
         same few elementwise ops was 2x slower on CPU)."""
         Wv = self.skin_weights if vertex_ids is None else self._rows(vertex_ids)[2]
         Wt = self._cached(("Wt", _key(vertex_ids)), lambda: (vertex_ids, _sparse_t(Wv)))[1]
         B, J = T.shape[:2]
-        A = _Blend.apply(T[:, :, :3, :].permute(1, 0, 2, 3).reshape(J, B * 12), Wv, Wt).reshape(Wv.shape[0], B, 3, 4)
+        X = T[:, :, :3, :].permute(1, 2, 3, 0).reshape(J, 12 * B)  # (J, 12 B), batch last
+        A = _Blend.apply(X, Wv, Wt).view(Wv.shape[0], 12, B)
         return _ApplyBlended.apply(A, rest_v)
 
     @torch.no_grad()

@@ -34,7 +34,7 @@ import numpy as np
 import torch
 
 from saga.body.model import BODY_BONES, HAND_BONES, BodyModel, BodyParams, default_body
-from saga.body.rotations import axis_angle_to_matrix, matrix_to_axis_angle, matrix_to_rot6d
+from saga.body.rotations import axis_angle_to_matrix, matrix_to_axis_angle, matrix_to_rot6d, special_procrustes
 from saga.data.clip import Clip
 
 CMU_MB_BONES = (
@@ -100,22 +100,13 @@ def cmu_mb_mapping(clip: Clip) -> dict[str, int]:
     return out
 
 
-def _procrustes(M: torch.Tensor) -> torch.Tensor:
-    """(..., 3, 3) -> the rotation R maximizing trace(R^T M) (SVD; faster than roma's on CPU)."""
-    U, _, Vh = torch.linalg.svd(M)
-    R = U @ Vh
-    d = (torch.cross(R[..., 0, :], R[..., 1, :], dim=-1) * R[..., 2, :]).sum(-1)  # det, cheaper than torch.det
-    U = torch.cat([U[..., :2], U[..., 2:] * d[..., None, None]], -1)
-    return U @ Vh
-
-
 def _kabsch(x: torch.Tensor, y: torch.Tensor, w: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Weighted rigid fit y ~ R x + t over (..., N, 3) points, (..., N) weights -> R (..., 3, 3), t (..., 3)."""
     ws = w.sum(-1, keepdim=True).clamp_min(1e-12)
     cx = (w[..., None] * x).sum(-2) / ws
     cy = (w[..., None] * y).sum(-2) / ws
     M = torch.einsum("...n,...ni,...nj->...ij", w, y - cy[..., None, :], x - cx[..., None, :])
-    R = _procrustes(M)
+    R = special_procrustes(M)
     return R, cy - (R @ cx[..., None])[..., 0]
 
 
@@ -338,7 +329,7 @@ class DefaultRigFitter:
                 for k in self.dominant_kids[j]:
                     M = M + self.child_weight * wsum[:, None, None] * torch.einsum(
                         "ti,j->tij", goal[:, k] - H[:, j], h[k] - h[j])
-                Wr[:, j] = _procrustes(M) @ Rr[j]
+                Wr[:, j] = special_procrustes(M) @ Rr[j]
             elif self.aim[j] >= 0:
                 d = self.aim[j]
                 a = (Wr[:, pj] @ Rr[pj].T @ (h[d] - h[j])[:, None])[..., 0]
