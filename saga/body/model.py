@@ -146,7 +146,8 @@ class _ApplyBlended(torch.autograd.Function):
             torch.addcmul(A[:, r + 3], A[:, r], xt[:, 0], out=v[:, i])
             v[:, i].addcmul_(A[:, r + 1], xt[:, 1]).addcmul_(A[:, r + 2], xt[:, 2])
         ctx.save_for_backward(A, xt)
-        return v.permute(2, 0, 1)  # a view: consumers gather rows, and the backward gets (Vs, 3, B) back
+        # contiguous (B, Vs, 3): the losses' own gathers and reductions are slower on the strided view
+        return v.permute(2, 0, 1).contiguous()
 
     @staticmethod
     def backward(ctx, g: torch.Tensor):
