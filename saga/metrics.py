@@ -258,11 +258,10 @@ def support_penetration(body_vertices, support_vertices, tolerance_m: float = 0.
         v = v[None]
     import torch
 
-    from saga.objgeom import box_sdf
+    from saga.objgeom import aabb_sdf
 
     s = _check_pts("support_vertices", _np(support_vertices))
-    lo, hi = s.min(0), s.max(0)
-    sd = box_sdf(torch.from_numpy(v), torch.from_numpy(0.5 * (lo + hi)), torch.from_numpy(0.5 * (hi - lo)))
+    sd = aabb_sdf(torch.from_numpy(v), np.stack([s.min(0), s.max(0)]))
     per_frame = (-sd).amax(-1).numpy()  # (T,): > 0 when a vertex is inside, its distance to the nearest face
     return {"support_depth_cm": float(max(per_frame.max(), 0.0) * 100),
             "support_frames": float((per_frame > tolerance_m).mean())}

@@ -24,6 +24,17 @@ def box_sdf(points: torch.Tensor, center: torch.Tensor, half: torch.Tensor, R: O
     return outside + inside
 
 
+def aabb_center_half(box) -> tuple[torch.Tensor, torch.Tensor]:
+    """(2, 3) axis-aligned box (min corner, max corner) -> (center (3,), half extents (3,))."""
+    box = torch.as_tensor(box)
+    return 0.5 * (box[0] + box[1]), 0.5 * (box[1] - box[0])
+
+
+def aabb_sdf(points: torch.Tensor, box) -> torch.Tensor:
+    """Signed distance (..., N) of points (..., N, 3) to a (2, 3) axis-aligned box (negative inside)."""
+    return box_sdf(points, *aabb_center_half(torch.as_tensor(box, dtype=points.dtype, device=points.device)))
+
+
 @dataclass
 class ObjectGeometry:
     points: torch.Tensor  # (N, 3) world surface points (N = 2048)

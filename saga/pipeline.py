@@ -20,7 +20,7 @@ import torch
 from saga.body.model import BodyModel, BodyParams
 from saga.body.poses import facing_yaw, start_pose
 from saga.motion_opt import GraspMotionOpt, MotionOptConfig, MotionOptInputs
-from saga.objgeom import ObjectGeometry
+from saga.objgeom import ObjectGeometry, aabb_center_half, aabb_sdf
 
 
 def _pick_candidates(lab: dict, valid: np.ndarray, n: int, c: int,
@@ -62,11 +62,8 @@ def start_body(bm: BodyModel, pose_name: str, phenotype: torch.Tensor, start_xy=
 def motion_cost(markers: torch.Tensor, support_box: np.ndarray) -> float:
     """How far one infilled motion goes into the support, in metres: markers (T, N, 3) world,
     support_box (2, 3) AABB -> the summed per-frame deepest marker inside it."""
-    from saga.objgeom import box_sdf
-
     m = markers.detach().cpu().float()
-    box = torch.as_tensor(np.asarray(support_box), dtype=torch.float32)
-    return float(torch.relu(-box_sdf(m, 0.5 * (box[0] + box[1]), 0.5 * (box[1] - box[0]))).max(-1).values.sum())
+    return float(torch.relu(-aabb_sdf(m, np.asarray(support_box))).max(-1).values.sum())
 
 
 class GraspFailed(RuntimeError):
@@ -125,8 +122,7 @@ class PipelineInputs:
         nrm = torch.as_tensor(self.normals, dtype=torch.float32, device=device) @ R.T
         sc = sh = None
         if self.support_box is not None:
-            box = torch.as_tensor(np.asarray(self.support_box), dtype=torch.float32, device=device)
-            sc, sh = 0.5 * (box[0] + box[1]), 0.5 * (box[1] - box[0])
+            sc, sh = aabb_center_half(torch.as_tensor(np.asarray(self.support_box), dtype=torch.float32, device=device))
         sdf = self.sdf.to(device) if hasattr(self.sdf, "to") else self.sdf
         return ObjectGeometry(points=pts, normals=nrm, pose=pose, sdf_local=sdf.query, support_center=sc,
                               support_half=sh, height=float(self.height))
