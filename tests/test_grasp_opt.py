@@ -255,3 +255,35 @@ def test_labels_reject_a_thin_object_cut_into_the_thigh():
     assert lab["depth_cm"][0] <= MAX_DEPTH * 100  # body vertices alone would pass it
     assert lab["reason"][0] == "penetration_depth" and not lab["accepted"][0]
     assert MAX_DEPTH * 100 < lab["object_depth_cm"][0]
+
+
+def test_shared_placement_and_shared_nearest_search_change_no_value():
+    """A batch on one placement keeps one (expanded) copy of the object, also after index(), and
+    the contact and collision terms give the same values from a nearest-vertex search done once."""
+    import trimesh
+
+    from saga.grasp.optimize import ObjectGeometry
+
+    box = trimesh.creation.box((0.05, 0.05, 0.05))
+    pts, fi = trimesh.sample.sample_surface(box, 256, seed=0)
+    sdf = SDFGrid.from_mesh(box.vertices, box.faces)
+    pose = np.eye(4)
+    pose[:3, 3] = [0.3, -0.2, 0.9]
+    shared = ObjectGeometry.from_object(pts, box.face_normals[fi], sdf, np.tile(pose, (3, 1, 1)))
+    other = pose.copy()
+    other[0, 3] += 0.01
+    separate = ObjectGeometry.from_object(pts, box.face_normals[fi], sdf, np.stack([pose, pose, other]))
+    assert shared.points.stride(0) == 0 and separate.points.stride(0) != 0
+    assert torch.allclose(shared.points, separate.points[:1].expand(3, -1, -1))
+    sub = shared.index(torch.tensor([0, 2]))
+    assert sub.points.shape == (2, 256, 3) and sub.points.stride(0) == 0
+    g = torch.Generator().manual_seed(0)
+    hand = shared.points[:, :100].detach() + 0.01 * torch.randn(3, 100, 3, generator=g)
+    normals = torch.nn.functional.normalize(torch.randn(3, 100, 3, generator=g), dim=-1)
+    markers = hand[:, :20]
+    oc, mc = torch.rand(3, 256, generator=g), torch.rand(3, 20, generator=g)
+    _, idx = L.nearest(shared.points, hand)
+    assert torch.equal(L.object_contact_loss(shared.points, oc, hand, markers, mc, obj_idx=idx),
+                       L.object_contact_loss(separate.points[:1].expand(3, -1, -1).contiguous(), oc, hand, markers, mc))
+    assert torch.equal(L.object_point_collision_loss(shared.points, hand, normals, idx=idx),
+                       L.object_point_collision_loss(shared.points, hand, normals))

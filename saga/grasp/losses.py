@@ -6,6 +6,8 @@ the nearest point of Y as in the paper. Units: metres.
 """
 from __future__ import annotations
 
+from typing import Optional
+
 import numpy as np
 import torch
 
@@ -24,13 +26,18 @@ def pose_l2(*poses: torch.Tensor) -> torch.Tensor:
 
 def object_contact_loss(obj_points: torch.Tensor, obj_contact: torch.Tensor, body_verts: torch.Tensor,
                         markers: torch.Tensor, marker_contact: torch.Tensor,
-                        w_obj: float = 15.0, w_marker: float = 15.0) -> torch.Tensor:
+                        w_obj: float = 15.0, w_marker: float = 15.0,
+                        obj_idx: Optional[torch.Tensor] = None) -> torch.Tensor:
     """Eq. 5: alpha_o sum_o C_o d(o, V_B) + alpha_m sum_m C_m d(m, O).
 
     obj_points (B, O, 3), obj_contact (B, O) in [0, 1], body_verts (B, V, 3) the body
     vertices considered (the hand region in practice), markers (B, N, 3), marker_contact (B, N).
+    obj_idx: (B, O) each object point's nearest body vertex, when the caller has searched already.
     """
-    d_o, _ = nearest(obj_points, body_verts)
+    if obj_idx is None:
+        d_o, _ = nearest(obj_points, body_verts)
+    else:
+        d_o = (obj_points - torch.gather(body_verts, 1, obj_idx[..., None].expand(-1, -1, 3))).square().sum(-1)
     d_m, _ = nearest(markers, obj_points)
     return w_obj * (obj_contact * d_o).sum(1) + w_marker * (marker_contact * d_m).sum(1)
 
@@ -64,15 +71,18 @@ def body_clearance_loss(sdf_values: torch.Tensor, margin: float = 0.01) -> torch
 
 
 def object_point_collision_loss(obj_points: torch.Tensor, hand_verts: torch.Tensor, hand_normals: torch.Tensor,
-                                sigma: float = 0.0, radius: float = 0.02) -> torch.Tensor:
+                                sigma: float = 0.0, radius: float = 0.02, idx: Optional[torch.Tensor] = None
+                                ) -> torch.Tensor:
     """Second term of Eq. 6: sum_o max(-S(o, V_h), sigma_o) - sigma_o.
 
     S(o, V_h) = (o - v) . n_v for the nearest hand vertex v with outward normal n_v:
     object points inside the hand surface get a negative value. (B, O, 3), (B, H, 3), (B, H, 3).
     Only points within `radius` of their nearest vertex count (the sign means little farther away;
     a sparse body subset needs a larger radius to see an object deep inside the torso).
+    idx: (B, O) each point's nearest hand vertex, when the caller has searched already.
     """
-    _, idx = nearest(obj_points, hand_verts)
+    if idx is None:
+        _, idx = nearest(obj_points, hand_verts)
     s, dist = _signed_to_vertex(obj_points, hand_verts, hand_normals, idx)
     return (torch.relu(-s - sigma) * (dist < radius)).sum(1)
 

@@ -27,7 +27,7 @@ import torch
 from saga.body.model import BODY_BONES, HAND_BONES, BodyModel, BodyParams
 from saga.grasp import losses as L
 from saga.grasp.parts import PARTS, GraspParts, grasp_parts
-from saga.geometry import SDFGrid
+from saga.geometry import SDFGrid, nearest
 from saga.grasp.sdf import to_object_frame
 
 
@@ -48,9 +48,14 @@ class ObjectGeometry:
         T = torch.as_tensor(np.asarray(poses), dtype=torch.float32, device=device)
         p = torch.as_tensor(points, dtype=torch.float32, device=device)
         n = torch.as_tensor(normals, dtype=torch.float32, device=device)
-        R, t = T[:, :3, :3], T[:, :3, 3]
+        B = T.shape[0]
+        shared = B > 1 and bool((T == T[:1]).all())  # one placement for the whole batch
+        Tp = T[:1] if shared else T
+        R, t = Tp[:, :3, :3], Tp[:, :3, 3]
         wp = torch.einsum("bij,nj->bni", R, p) + t[:, None]
         wn = torch.einsum("bij,nj->bni", R, n)
+        if shared:  # expanded (stride 0): nearest-point searches then build one k-d tree, not B
+            wp, wn = wp.expand(B, -1, -1), wn.expand(B, -1, -1)
         lo = hi = None
         if support_boxes is not None:
             sb = torch.as_tensor(np.asarray(support_boxes), dtype=torch.float32, device=device)
@@ -58,7 +63,13 @@ class ObjectGeometry:
         return cls(wp, wn, sdf.to(device), T, lo, hi)
 
     def index(self, idx) -> "ObjectGeometry":
-        return ObjectGeometry(self.points[idx], self.normals[idx], self.sdf, self.pose[idx],
+        pts, nrm = self.points, self.normals
+        if pts.stride(0) == 0:  # keep a shared placement shared
+            n = self.pose[idx].shape[0]
+            pts, nrm = pts[:1].expand(n, -1, -1), nrm[:1].expand(n, -1, -1)
+        else:
+            pts, nrm = pts[idx], nrm[idx]
+        return ObjectGeometry(pts, nrm, self.sdf, self.pose[idx],
                               None if self.support_lo is None else self.support_lo[idx],
                               None if self.support_hi is None else self.support_hi[idx])
 
@@ -332,16 +343,17 @@ def grasp_pose_opt(bm: BodyModel, obj: ObjectGeometry, target_markers: torch.Ten
         hand = out["hand"]
         sd = obj.query(hand)
         normals = L.vertex_normals(hand, faces)
+        _, near_hand = nearest(obj.points, hand)  # (B, O): shared by the contact and collision terms
         if hand_prior is None:
             cont = L.object_contact_loss(obj.points, object_contact, hand, out["markers"], marker_contact,
-                                         cfg.w_cont_o, cfg.w_cont_m)
+                                         cfg.w_cont_o, cfg.w_cont_m, obj_idx=near_hand)
         else:
             cont = cfg.w_cont_h * L.heuristic_contact_loss(hand, obj.points, hand_prior, cfg.heuristic_threshold,
                                                            cfg.heuristic_radius)
         t = {
             "cont": cont,
             "colli_b": L.hand_collision_loss(sd, cfg.sigma_b),
-            "colli_o": L.object_point_collision_loss(obj.points, hand, normals.detach(), cfg.sigma_o),
+            "colli_o": L.object_point_collision_loss(obj.points, hand, normals.detach(), cfg.sigma_o, idx=near_hand),
             "ground": ground(out),
             "support": support(out),
             "colli_body": body_colli(out),
