@@ -52,15 +52,6 @@ def yaw_matrix(yaw: torch.Tensor) -> torch.Tensor:
     return torch.stack((c, -s, z, s, c, z, z, z, o), -1).reshape(*yaw.shape, 3, 3)
 
 
-def quaternion_to_matrix(q: torch.Tensor) -> torch.Tensor:
-    """(..., 4) unit quaternions (w, x, y, z) -> (..., 3, 3)."""
-    w, x, y, z = q.unbind(-1)
-    return torch.stack((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-                        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-                        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)), -1
-                       ).reshape(*q.shape[:-1], 3, 3)
-
-
 def _horn_matrix(m: torch.Tensor) -> torch.Tensor:
     """(9, N) row-major 3x3 matrices M, batch last -> Horn's symmetric K (16, N), batch last,
     with q^T K q = trace(R(q)^T M)."""
