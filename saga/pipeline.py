@@ -200,8 +200,8 @@ class Pipeline:
             geom = inp.grasp_geometry(m, self.bm.device)
             params, info = grasp_pose_opt(self.bm, geom, markers.to(self.bm.device), mc.to(self.bm.device),
                                           oc.to(self.bm.device), None, cfg)
-            lab = grasp_labels(self.bm, params, geom)
-            self._check_body_volume(lab, params, inp, np.ones(m, bool))
+            lab = grasp_labels(self.bm, params, geom, keep_vertices=True)
+            self._check_body_volume(lab, lab.pop("vertices"), inp, np.ones(m, bool))
             near = _near_side(self.bm, params, inp.start_xy, ctr) if self.cfg.prefer_near_side else None
             pick, gi = _pick_candidates(lab, np.ones(m, bool), n, c, near)
             t["grasp_opt"] = time.perf_counter() - t1
@@ -225,9 +225,9 @@ class Pipeline:
             rng = np.random.default_rng(seed)
             near_xy = np.asarray(inp.start_xy, np.float64) if self.cfg.prefer_near_side else None
             params, cands, info = synthesize_batch(self.bm, inp.grasp_object, poses, boxes, phen, rng, cfg, near_xy)
-            lab = grasp_labels(self.bm, params, info["geom"])
+            lab = grasp_labels(self.bm, params, info["geom"], keep_vertices=True)
             valid = info["valid"].cpu().numpy()
-            self._check_body_volume(lab, params, inp, valid)
+            self._check_body_volume(lab, lab.pop("vertices"), inp, valid)
             near = _near_side(self.bm, params, inp.start_xy, inp.pose[:2, 3]) if self.cfg.prefer_near_side else None
             pick, gi = _pick_candidates(lab, valid, n, c, near)
             t["grasp"] = 0.0
@@ -238,11 +238,12 @@ class Pipeline:
                     lab["object_contact"][pick].astype(np.float32), {"timings": t, "info": gi})
         raise ValueError(f"unknown grasp_source {self.cfg.grasp_source!r} (vae, bootstrap)")
 
-    def _check_body_volume(self, lab: dict, params: BodyParams, inp: PipelineInputs, valid: np.ndarray) -> None:
+    def _check_body_volume(self, lab: dict, vertices: np.ndarray, inp: PipelineInputs, valid: np.ndarray) -> None:
         """The filter's volume is the right hand's; `synth eval` (as the paper) measures the whole
         body's. For the candidates that pass the filter, body ∩ object is measured exactly (mesh
         boolean, saga.metrics) and replaces the volume when larger; over MAX_VOLUME the candidate
         is rejected (a built-in plate grasp passed at 2.3 cm³, most of it in the forearm).
+        vertices: (B, V, 3) the candidates' body meshes, as grasp_labels evaluated them.
         Edits lab in place; a no-op without inp.mesh_vertices."""
         if inp.mesh_vertices is None or inp.mesh_faces is None:
             return
@@ -254,8 +255,7 @@ class Pipeline:
             return
         pose = np.asarray(inp.pose, np.float64)
         ov = np.asarray(inp.mesh_vertices, np.float64) @ pose[:3, :3].T + pose[:3, 3]
-        with torch.no_grad():
-            V = self.bm(params.index(torch.as_tensor(idx)), full=True).vertices.cpu().numpy()
+        V = vertices[idx]
         faces = self.bm.faces.cpu().numpy()
         lab["body_volume_cm3"] = np.zeros(len(lab["accepted"]))
         for k, j in enumerate(idx):

@@ -91,6 +91,7 @@ def test_body_volume_check_rejects_an_object_in_the_body():
     params = BodyParams.cat(ps)
     with torch.no_grad():
         thigh = bm(ps[0]).joints[0, bm.joint_index("upperleg02.L")].numpy()
+        verts = bm(params, full=True).vertices.numpy()
     box = trimesh.creation.box(extents=(0.04, 0.04, 0.04))
     pose = np.eye(4, dtype=np.float32)
     pose[:3, 3] = thigh  # a 4 cm cube around the mid-thigh joint: inside the leg
@@ -99,7 +100,7 @@ def test_body_volume_check_rejects_an_object_in_the_body():
                          mesh_faces=np.asarray(box.faces))
     lab = {"accepted": np.array([True, True]), "volume_cm3": np.zeros(2, np.float32),
            "reason": np.array(["", ""], dtype=object)}
-    Pipeline(bm, config=PipelineConfig(grasp_source="bootstrap", motion_source="linear"))._check_body_volume(lab, params, inp, np.ones(2, bool))
+    Pipeline(bm, config=PipelineConfig(grasp_source="bootstrap", motion_source="linear"))._check_body_volume(lab, verts, inp, np.ones(2, bool))
     assert lab["accepted"].tolist() == [False, True]
     assert lab["reason"][0] == "penetration_volume" and lab["volume_cm3"][0] > 30.0
     assert lab["body_volume_cm3"][1] == 0.0 and lab["volume_cm3"][1] == 0.0
@@ -108,7 +109,7 @@ def test_body_volume_check_rejects_an_object_in_the_body():
     lab = {"accepted": np.array([True, True]), "volume_cm3": np.zeros(2, np.float32),
            "reason": np.array(["", ""], dtype=object)}
     Pipeline(bm, config=PipelineConfig(grasp_source="bootstrap", motion_source="linear"))._check_body_volume(
-        lab, params, inp, np.ones(2, bool))
+        lab, verts, inp, np.ones(2, bool))
     assert lab["accepted"].tolist() == [False, True] and lab["volume_cm3"][0] > 30.0
 
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-__all__ = ["nearest", "point_cloud_distance", "vertex_normals", "signed_distance_to_vertices"]
+__all__ = ["nearest", "dist2_to", "point_cloud_distance", "vertex_normals", "signed_distance_to_vertices"]
 
 # Elements of the (B, chunk, M) distance block evaluated at once (~64 MiB of float32).
 _BLOCK_ELEMS = 1 << 24
@@ -71,8 +71,14 @@ def nearest(x: torch.Tensor, y: torch.Tensor, chunk: int | None = None,
     if y.shape[1] == 0:
         raise ValueError("nearest: y is empty")
     idx = _argmin(x, y, chunk, method)
+    return dist2_to(x, y, idx), idx
+
+
+def dist2_to(x: torch.Tensor, y: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """||x_i - y[idx_i]||^2 (B, N) for x (B, N, 3), y (B, M, 3), idx (B, N) from `nearest`:
+    the distance to already-found nearest points, differentiable w.r.t. x and y."""
     ny = torch.gather(y, 1, idx[..., None].expand(-1, -1, 3))
-    return ((x - ny) ** 2).sum(-1), idx
+    return ((x - ny) ** 2).sum(-1)
 
 
 def point_cloud_distance(x: torch.Tensor, y: torch.Tensor, squared: bool = True, chunk: int | None = None) -> torch.Tensor:

@@ -74,10 +74,11 @@ def _object_depth(vertices: torch.Tensor, faces: torch.Tensor, points: torch.Ten
 
 
 @torch.no_grad()
-def grasp_labels(bm: BodyModel, params: BodyParams, geom: ObjectGeometry) -> dict:
+def grasp_labels(bm: BodyModel, params: BodyParams, geom: ObjectGeometry, keep_vertices: bool = False) -> dict:
     """Labels + quality numbers for B grasps (full mesh). Returns numpy arrays keyed by name:
     markers (B, 143, 3), marker_contact (B, 143), object_contact (B, O), part_contact (B, 6),
-    depth_cm, volume_cm3, feet_err_cm, support_depth_cm, min_z_cm (B,), accepted (B,), reason (B,) str.
+    depth_cm, volume_cm3, feet_err_cm, support_depth_cm, min_z_cm (B,), accepted (B,), reason (B,) str;
+    with keep_vertices also 'vertices', the evaluated body meshes (B, V, 3) numpy, for further checks.
     """
     parts = grasp_parts(bm.device)
     out = bm(params, full=True)
@@ -124,7 +125,7 @@ def grasp_labels(bm: BodyModel, params: BodyParams, geom: ObjectGeometry) -> dic
             r = "weak_grasp"
         reasons.append(r)
     np_ = lambda x: x.detach().cpu().numpy()  # noqa: E731
-    return {
+    lab = {
         "markers": np_(markers).astype(np.float32),
         "marker_contact": np_(marker_contact),
         "object_contact": np_(object_contact),
@@ -140,6 +141,9 @@ def grasp_labels(bm: BodyModel, params: BodyParams, geom: ObjectGeometry) -> dic
         "accepted": np.array([r == "" for r in reasons]),
         "reason": np.array(reasons, dtype=object),
     }
+    if keep_vertices:
+        lab["vertices"] = V.cpu().numpy()
+    return lab
 
 
 @torch.no_grad()

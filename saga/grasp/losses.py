@@ -12,6 +12,7 @@ import numpy as np
 import torch
 
 from saga.geometry import nearest, vertex_normals  # noqa: F401 (re-exported for the losses)
+from saga.geometry.distance import dist2_to
 
 
 def marker_fit_loss(markers: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -37,7 +38,7 @@ def object_contact_loss(obj_points: torch.Tensor, obj_contact: torch.Tensor, bod
     if obj_idx is None:
         d_o, _ = nearest(obj_points, body_verts)
     else:
-        d_o = (obj_points - torch.gather(body_verts, 1, obj_idx[..., None].expand(-1, -1, 3))).square().sum(-1)
+        d_o = dist2_to(obj_points, body_verts, obj_idx)
     d_m, _ = nearest(markers, obj_points)
     return w_obj * (obj_contact * d_o).sum(1) + w_marker * (marker_contact * d_m).sum(1)
 
