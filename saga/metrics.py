@@ -102,8 +102,12 @@ def interpenetration_depth(body_vertices, object_vertices, object_faces, signed_
 def _manifold(v: np.ndarray, f: np.ndarray):
     import manifold3d
 
-    m = manifold3d.Manifold(manifold3d.Mesh(vert_properties=np.ascontiguousarray(v, np.float32),
-                                            tri_verts=np.ascontiguousarray(f, np.uint32)))
+    mesh = manifold3d.Mesh(vert_properties=np.ascontiguousarray(v, np.float32),
+                           tri_verts=np.ascontiguousarray(f, np.uint32))
+    try:  # manifold3d 4 raises on a non-manifold mesh; 3.x returns a Manifold with an error status
+        m = manifold3d.Manifold(mesh)
+    except getattr(manifold3d, "ManifoldError", ValueError):
+        return None
     return m if m.status() == manifold3d.Error.NoError else None
 
 
