@@ -2,8 +2,8 @@
 
     .venv/bin/python benchmarks/bench_body.py [--reps 7]
 
-Subsets: the fixed 143 markers + both hands + both feet (the first benchmark's choice), and the
-rows the two optimizers really evaluate per step (GraspPose-Opt's Evaluator groups; GraspMotion-
+Subsets: the fixed 143 markers + both hands + both feet (the first benchmark's choice), the same
+with the grasping (right) hand only, and the rows the two optimizers really evaluate per step (GraspPose-Opt's Evaluator groups; GraspMotion-
 Opt's subsampled hands and feet plus the 79 motion markers). Full and subset runs alternate and
 the median is reported, so a busy machine slows both alike.
 """
@@ -30,6 +30,18 @@ def subset_ids(bm: BodyModel) -> torch.Tensor:
     vs = load_vertex_sets()
     parts = [torch.as_tensor(load_marker_set("grasp143").vertex_ids)]
     for k in ("left_hand", "right_hand", "left_foot", "right_foot"):
+        parts.append(torch.as_tensor(vs[k]))
+    return torch.unique(torch.cat(parts).long())
+
+
+def grasp_hand_subset_ids() -> torch.Tensor:
+    """143 grasp markers + the grasping (right) hand + both feet: the issue's marker+hand+feet
+    subset with the hand the losses use (the left hand carries markers only)."""
+    from saga.body.markers import load_marker_set, load_vertex_sets
+
+    vs = load_vertex_sets()
+    parts = [torch.as_tensor(load_marker_set("grasp143").vertex_ids)]
+    for k in ("right_hand", "left_foot", "right_foot"):
         parts.append(torch.as_tensor(vs[k]))
     return torch.unique(torch.cat(parts).long())
 
@@ -71,7 +83,8 @@ def main():
     ap.add_argument("--reps", type=int, default=7)
     args = ap.parse_args()
     bm = BodyModel()
-    subsets = {"markers+hands+feet": subset_ids(bm), "GraspPose-Opt rows": grasp_opt_ids(),
+    subsets = {"markers+hands+feet": subset_ids(bm), "markers+r.hand+feet": grasp_hand_subset_ids(),
+               "GraspPose-Opt rows": grasp_opt_ids(),
                "GraspMotion-Opt rows": motion_opt_ids()}
     print(f"machine: {machine_info()}")
     print(f"torch threads: {torch.get_num_threads()}")

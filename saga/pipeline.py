@@ -83,6 +83,7 @@ class PipelineConfig:
     # candidates (VAE samples or bootstrap syntheses) per sample, optimized in one batch; the
     # accepted one with the least interpenetration is kept (a bootstrap batch of 6 takes ~10 s)
     grasp_candidates: int = 6
+    grasp_temperature: float = 1.0  # WholeGrasp-VAE prior scale, z ~ N(0, t^2 I) (its weights record says)
     require_accepted_grasp: bool = True  # a sample whose grasp fails the quality filter fails (not silently kept)
     # stances on the start's side of the object first: the synthesizer draws them, and among accepted
     # candidates they are kept (see _near_side)
@@ -190,7 +191,8 @@ class Pipeline:
             m = n * c
             R, ctr = inp.pose[:3, :3], inp.pose[:3, 3]
             # the VAE sees the object as it stands in the world (gravity and yaw), centred
-            s = sample_grasps(self.grasp_model, inp.points @ R.T, inp.normals @ R.T, float(inp.height), m, seed)
+            s = sample_grasps(self.grasp_model, inp.points @ R.T, inp.normals @ R.T, float(inp.height), m, seed,
+                              temperature=self.cfg.grasp_temperature)
             t["grasp"] = time.perf_counter() - t0
             markers = torch.as_tensor(s["markers"], dtype=torch.float32) + torch.as_tensor(ctr, dtype=torch.float32)
             mc = torch.as_tensor(s["marker_contact"], dtype=torch.float32)

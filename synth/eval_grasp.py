@@ -72,6 +72,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--n", type=int, default=16, help="grasps per object and method, one batch (default 16)")
     p.add_argument("--seed", type=int, default=0, help="placement, body shape and sampling seed")
     p.add_argument("--height-range", default="0.7,1.5", help="object height range in m (as `synth data grasps`)")
+    p.add_argument("--temperature", type=float, default=None, metavar="T",
+                   help="prior temperature, z ~ N(0, T^2 I) (default: each weights record's sampling_temperature, "
+                        "else 1, the paper's)")
     p.add_argument("--opt-steps", default="300,400,500", help="GraspPose-Opt steps per stage (default the paper's)")
     p.add_argument("--synth-steps", default="160,140", help="bootstrap synthesizer IK,closing steps")
     p.add_argument("--fast", action="store_true", help="reduced steps (GraspPose-Opt 60,80,100; synthesizer 50,40)")
@@ -108,12 +111,18 @@ class LoadedModel:
     path: str
     model: Any
     meta: dict
+    temperature: float = 1.0  # prior temperature used for sampling
 
 
-def load_models(spec: Optional[str], device: str = "cpu") -> list[LoadedModel]:
+def load_models(spec: Optional[str], device: str = "cpu", temperature: Optional[float] = None) -> list[LoadedModel]:
     """Checkpoints named in `spec` (comma-separated; None: the shipped weights). A sidecar .json
-    is checked when present (synth.weights); a missing, corrupt or foreign file is an EvalError."""
+    is checked when present (synth.weights); a missing, corrupt or foreign file is an EvalError.
+    temperature: the prior temperature for every model (None: each record's sampling_temperature)."""
+    from synth.models import sampling_temperature
     from synth.weights import WeightsError, load_weights, shipped_weights_path, sidecar
+
+    if temperature is not None and not (temperature > 0 and np.isfinite(temperature)):
+        raise EvalError(f"--temperature must be a positive number, got {temperature}")
 
     paths = [Path(s) for s in spec.split(",") if s] if spec else [shipped_weights_path("wholegrasp")]
     if not paths:
@@ -132,7 +141,11 @@ def load_models(spec: Optional[str], device: str = "cpu") -> list[LoadedModel]:
         seen[label] = seen.get(label, 0) + 1
         if seen[label] > 1:  # two checkpoints of one kind: tell them apart by file
             label = f"{label} ({p.stem})"
-        out.append(LoadedModel(label, str(p), model.eval(), meta))
+        try:
+            tau = float(temperature) if temperature is not None else sampling_temperature(p)
+        except ValueError as exc:
+            raise EvalError(str(exc)) from None
+        out.append(LoadedModel(label, str(p), model.eval(), meta, tau))
     return out
 
 
@@ -340,7 +353,9 @@ def run_model(bm, lm: LoadedModel, scene: Scene, n: int, seed: int, steps: tuple
     R, c = scene.pose[:3, :3], scene.pose[:3, 3]
     t0, c0 = time.perf_counter(), time.process_time()
     # the model sees the object as it stands in the world (gravity and yaw), centred (as saga.pipeline)
-    s = sample_grasps(model, scene.gobj.points @ R.T, scene.gobj.normals @ R.T, float(scene.placement.height), n, seed)
+    tau = lm.temperature
+    s = sample_grasps(model, scene.gobj.points @ R.T, scene.gobj.normals @ R.T, float(scene.placement.height), n, seed,
+                      temperature=tau)
     t_sample, c_sample = time.perf_counter() - t0, time.process_time() - c0
     ct = torch.as_tensor(c, dtype=torch.float32)
     markers = s["markers"].detach().cpu() + ct  # (n, 143, 3) world
@@ -375,7 +390,7 @@ def run_model(bm, lm: LoadedModel, scene: Scene, n: int, seed: int, steps: tuple
     p_w, info = grasp_pose_opt(bm, geom, markers.to(dev), mc.to(dev), oc.to(dev), init, cfg_w, hand_prior=hand_prior)
     t_opt, c_opt = time.perf_counter() - t2, time.process_time() - c2
     m_w = body_metrics(bm, p_w, scene, volume)
-    out = {"kind": kind, "weights": lm.path, "contact_source": contact_src}
+    out = {"kind": kind, "weights": lm.path, "contact_source": contact_src, "temperature": tau}
     if p_wo is not None:
         m_wo = body_metrics(bm, p_wo, scene, volume)
         out["without"] = summarize(m_wo, markers.numpy() if init is None else m_wo["markers"])
@@ -483,8 +498,9 @@ def markdown(res: dict) -> str:
     lines = [f"# Whole-body grasp evaluation (Table 1 form)", "",
              f"{s['n']} grasps per object and method, one placement per object (seed {s['seed']}, heights "
              f"{s['height_range'][0]}-{s['height_range'][1]} m); GraspPose-Opt steps {tuple(s['opt_steps'])}, "
-             f"synthesizer steps {tuple(s['synth_steps'])}; {s['threads']} torch thread(s) on {s['machine']} "
-             f"(load average at start {s['load_average']}).",
+             f"synthesizer steps {tuple(s['synth_steps'])}; prior temperature "
+             f"{', '.join(f'{t:g}' for t in s.get('temperatures', [])) or '1'}; {s['threads']} torch thread(s) on "
+             f"{s['machine']} (load average at start {s['load_average']}).",
              "w/o opt.: bodies fitted to the sampled markers with E_fit + E_cont^g only (GrabNet-style: decoded "
              "parameters as they are). APD [m] of the 143 markers: sampled markers for w/o rows, the optimized "
              "bodies' markers for w/ rows. Contact: some body vertex within 5 mm of the object mesh. "
@@ -741,11 +757,11 @@ def evaluate_object(obj, unseen: bool, models: list[LoadedModel], prior, cfg: Ev
 _WORKER: dict = {}
 
 
-def _init_worker(weights, prior, threads: int) -> None:
+def _init_worker(weights, prior, threads: int, temperature=None) -> None:
     import torch
 
     torch.set_num_threads(threads)
-    _WORKER["models"], _WORKER["prior"] = load_models(weights), prior
+    _WORKER["models"], _WORKER["prior"] = load_models(weights, temperature=temperature), prior
 
 
 def _worker_job(obj, unseen: bool, cfg: EvalConfig):
@@ -769,7 +785,7 @@ def evaluate(args, progress=None) -> tuple[dict, dict, dict]:
         assert len(hr) == 2 and 0 < hr[0] <= hr[1]
     except (ValueError, AssertionError):
         raise EvalError(f"--height-range: expected LO,HI in metres, got {args.height_range!r}") from None
-    models = load_models(args.weights)
+    models = load_models(args.weights, temperature=args.temperature)
     train_ids, val_ids = dataset_split(args.data) if args.data is not None else ([], [])
     objects = select_objects(args.objects, args.object, val_ids)
     if not objects:
@@ -809,7 +825,7 @@ def evaluate(args, progress=None) -> tuple[dict, dict, dict]:
 
         ctx = mp.get_context("spawn")
         with ctx.Pool(args.workers, initializer=_init_worker,
-                      initargs=(args.weights, prior, max(1, int(args.threads)))) as pool:
+                      initargs=(args.weights, prior, max(1, int(args.threads)), args.temperature)) as pool:
             jobs = {o.id: pool.apply_async(_worker_job, (o, unseen(o.id), cfg)) for o in objects}
             pending = dict(jobs)
             while pending:
@@ -830,6 +846,7 @@ def evaluate(args, progress=None) -> tuple[dict, dict, dict]:
                      "synth_steps": list(synth_steps), "volume": cfg.volume, "without": cfg.without,
                      "threads": torch.get_num_threads(),
                      "workers": args.workers, "weights": [m.path for m in models],
+                     "temperatures": [m.temperature for m in models],
                      "data": None if args.data is None else str(args.data),
                      "objects_from": args.objects, "val_objects": val_ids,
                      "heuristic_prior": None if prior is None else {

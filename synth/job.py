@@ -49,6 +49,13 @@ def _models(grasp_source: str, motion_source: str, device: str):
     return resolve_sources(grasp_source, motion_source, device)
 
 
+@functools.lru_cache(maxsize=1)
+def _grasp_temperature() -> float:
+    from synth.models import _weights_dir, sampling_temperature
+
+    return sampling_temperature(_weights_dir() / "wholegrasp.pt")
+
+
 @functools.lru_cache(maxsize=16)
 def _grasp_object(obj_index: int, root: str, device: str):
     from saga.grasp.synthesize import prepare_object
@@ -102,7 +109,8 @@ def compute_group(cfg: GenerateConfig, group: int, indices: list[int]) -> list:
     bm = _body(cfg.device)
     grasp_model, motion_model, prior, sources = _models(cfg.grasp_source, cfg.motion_source, cfg.device)
     pcfg = PipelineConfig(frames=cfg.frames, fps=cfg.fps, grasp_source=sources["grasp"],
-                          motion_source=sources["motion"], start_pose=pose_name, quality=cfg.quality)
+                          motion_source=sources["motion"], start_pose=pose_name, quality=cfg.quality,
+                          grasp_temperature=_grasp_temperature() if sources["grasp"] == "vae" else 1.0)
     pipe = Pipeline(bm, grasp_model, motion_model, prior, pcfg)
     sdf = None if sources["grasp"] == "bootstrap" else _sdf(obj.mesh_hash, oi, cfg.objects)
     gobj = _grasp_object(oi, cfg.objects, cfg.device) if sources["grasp"] == "bootstrap" else None

@@ -60,6 +60,26 @@ def auto_gate(weights_path) -> str | None:
     return None
 
 
+def sampling_temperature(weights_path) -> float:
+    """The prior temperature a WholeGrasp-VAE record asks for ("sampling_temperature", default 1,
+    the paper's N(0, I)); a value that is not a positive number is an error naming the file."""
+    import json
+    import math
+
+    from synth.weights import sidecar
+
+    rec = sidecar(weights_path)
+    if not rec.is_file():
+        return 1.0
+    try:
+        t = json.loads(rec.read_text()).get("sampling_temperature", 1.0)
+    except (OSError, ValueError):
+        return 1.0  # a broken record is reported by the checksum check on load
+    if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t) or t <= 0:
+        raise ValueError(f"{rec}: sampling_temperature must be a positive number, got {t!r}")
+    return float(t)
+
+
 def _pick(requested: str, load, name: str, fallback: str, fallback_text: str, device: str, gate=None):
     """(model | None, source): the learned model for 'vae'/'auto', the stand-in `fallback` otherwise."""
     if requested not in ("auto", "vae"):

@@ -287,3 +287,30 @@ def test_shared_placement_and_shared_nearest_search_change_no_value():
                        L.object_contact_loss(separate.points[:1].expand(3, -1, -1).contiguous(), oc, hand, markers, mc))
     assert torch.equal(L.object_point_collision_loss(shared.points, hand, normals, idx=idx),
                        L.object_point_collision_loss(shared.points, hand, normals))
+
+
+def test_run_stage_warms_up_and_does_not_freeze_a_sample_that_first_gets_worse():
+    """GraspPose-Opt's stages: Adam's first step moves every parameter by ~lr, so the rate ramps up
+    over `warmup` steps; and without `patience` a sample whose objective stays above its start for
+    longer than the old 40-step patience is still optimized (that froze hands 0.6-2 cm short of the
+    object: their stage-3 objective rose for its first steps)."""
+    from saga.body.model import BodyParams
+    from saga.grasp.optimize import GraspOptConfig, run_stage
+
+    assert GraspOptConfig().patience is None and GraspOptConfig().warmup > 1  # what grasp_pose_opt passes
+    p0 = BodyParams.zeros(2)
+    calls = []
+
+    def objective(p):  # worse than the start for the first 60 evaluations, whatever the step
+        calls.append(float(p.transl[0, 0].detach()))
+        bump = 5.0 if len(calls) <= 61 else 0.0
+        return (p.transl[:, 0] - 1.0).square() + bump * (p.transl[:, 0].abs() > 0)
+
+    run_stage(p0, ["transl"], 2, 0.1, objective, None, 1e-5, warmup=25)
+    assert 0 < abs(calls[1]) <= 0.1 / 25 * 1.01  # the first update is lr / warmup, not lr
+    calls.clear()
+    kept = run_stage(p0, ["transl"], 300, 0.05, objective, None, 1e-5, warmup=25)
+    calls.clear()
+    frozen = run_stage(p0, ["transl"], 300, 0.05, objective, 10, 1e-5, warmup=25)
+    assert torch.allclose(kept.transl[:, 0], torch.ones(2), atol=0.02)  # reached x = 1
+    assert float(frozen.transl.abs().max()) == 0.0  # patience 10 froze it at its start

@@ -130,6 +130,18 @@ def test_determinism_under_seed():
     assert float((a["markers"][0] - a["markers"][1]).abs().max()) > 0
 
 
+def test_temperature_scales_the_prior_latent():
+    torch.manual_seed(0)
+    model = WholeGraspVAE(VAEConfig())
+    r = synthetic_records(1, 1)[0]
+    seen = []
+    decode = model.decode
+    model.decode = lambda z, cond: (seen.append(z.clone()), decode(z, cond))[1]
+    sample_grasps(model, r["object_points"], r["object_normals"], 0.7, n=3, seed=5)
+    sample_grasps(model, r["object_points"], r["object_normals"], 0.7, n=3, seed=5, temperature=2.0)
+    assert torch.allclose(seen[1], 2.0 * seen[0])  # same seed, z ~ N(0, T^2 I)
+
+
 def test_split_by_object():
     data = GraspTensors.from_records(synthetic_records(12, 6))
     tr, va = split_by_object(data, 0.34, seed=0)

@@ -3,7 +3,7 @@ import pytest
 
 import json
 
-from synth.models import auto_gate, resolve_sources, _weights_dir
+from synth.models import auto_gate, resolve_sources, sampling_temperature, _weights_dir
 
 
 def test_auto_gate_reads_the_weights_record(tmp_path):
@@ -13,6 +13,18 @@ def test_auto_gate_reads_the_weights_record(tmp_path):
     assert auto_gate(w) == "too weak"
     (tmp_path / "m.json").write_text(json.dumps({"sha256": "x"}))
     assert auto_gate(w) is None
+
+
+def test_sampling_temperature_reads_the_weights_record(tmp_path):
+    w = tmp_path / "m.pt"
+    assert sampling_temperature(w) == 1.0  # no record: the paper's N(0, I)
+    (tmp_path / "m.json").write_text(json.dumps({"sha256": "x", "sampling_temperature": 2}))
+    assert sampling_temperature(w) == 2.0
+    for bad in (0, -1, "2", None, True):
+        (tmp_path / "m.json").write_text(json.dumps({"sha256": "x", "sampling_temperature": bad}))
+        with pytest.raises(ValueError, match="m.json"):
+            sampling_temperature(w)
+    assert sampling_temperature(_weights_dir() / "wholegrasp.pt") > 0  # the shipped record parses
 
 
 def test_auto_falls_back_and_explicit_request_fails(capsys):

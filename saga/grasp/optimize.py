@@ -13,8 +13,8 @@ optimized as axis-angles inside box limits (`hand_limit_loss`). Unlike the paper
 and support terms act from stage 1 (our sampled markers are less exact about the feet than GRAB's),
 and a body term (object points inside the rest of the body, `w_colli_body_o`) frees objects that
 sampled markers put inside the torso or the free arm, where the hand-only E_colli sees nothing.
-Per sample: the best iterate (lowest stage objective) is kept and a sample stops once
-its objective has not improved by `tol` for `patience` steps.
+Per sample: the best iterate (lowest stage objective) is kept; with `patience` set a sample stops
+once its objective has not improved by `tol` for that many steps (off by default, see the config).
 """
 from __future__ import annotations
 
@@ -104,8 +104,13 @@ class GraspOptConfig:
     sigma_b: float = 0.001  # m, tolerated hand-in-object depth
     sigma_o: float = 0.001  # m, tolerated object-in-hand depth
     fit_shape: bool = True  # stage 2 also fits the phenotype
-    patience: int = 40
+    # per-sample early stopping (None: every sample runs every step, the best iterate is kept). With
+    # 40 steps, samples whose objective rose after a stage's first steps were frozen at their start:
+    # on 64 dev samples (bottle, bowl, seeds 1-2) 8 stopped 0.6-2 cm short of the object; without it
+    # none did, marker errors fell 1-3 cm, and a batch took no longer (it runs until its last sample stops)
+    patience: Optional[int] = None
     tol: float = 1e-5  # relative improvement that resets the patience counter
+    warmup: int = 25  # steps of linear learning-rate warm-up per stage (see run_stage)
     device: str = "cpu"
     extra: dict = field(default_factory=dict)
 
@@ -196,12 +201,12 @@ class Evaluator:
 class _Tracker:
     """Best iterate and early stopping per sample."""
 
-    def __init__(self, p: BodyParams, patience: int, tol: float):
+    def __init__(self, p: BodyParams, patience: Optional[int], tol: float):
         self.best = p.detach()
         B = p.batch_size
         self.best_loss = torch.full((B,), float("inf"), device=p.transl.device)
         self.stale = torch.zeros(B, dtype=torch.long, device=p.transl.device)
-        self.patience, self.tol = patience, tol
+        self.patience, self.tol = (float("inf") if patience is None else patience), tol
 
     def update(self, p: BodyParams, loss: torch.Tensor) -> torch.Tensor:
         loss = loss.detach()
@@ -223,15 +228,19 @@ class _Tracker:
 _DEBUG = bool(__import__("os").environ.get("GRASP_DEBUG"))
 
 
-def run_stage(p: BodyParams, names: list[str], steps: int, lr: float, objective, patience: int, tol: float,
-              log: Optional[list] = None, grad_masks: Optional[dict] = None) -> BodyParams:
+def run_stage(p: BodyParams, names: list[str], steps: int, lr: float, objective, patience: Optional[int], tol: float,
+              log: Optional[list] = None, grad_masks: Optional[dict] = None, warmup: int = 1) -> BodyParams:
     """Adam on the named fields of p minimizing objective(p) -> (B,); returns the best iterate.
     grad_masks: {name: tensor broadcastable to the field} freezing parts of a field (e.g. some bones)."""
     p = p.detach()
     p.requires_grad_(names)
     opt = torch.optim.Adam([getattr(p, n) for n in names], lr=lr)
-    # the paper gives initial rates; decay them (cosine to 10%) so L1 fits settle
-    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda i: 0.1 + 0.45 * (1 + np.cos(np.pi * min(i / max(steps, 1), 1))))
+    # the paper gives initial rates; decay them (cosine to 10%) so L1 fits settle, after a linear
+    # warm-up: Adam's first steps move every parameter by ~lr whatever its gradient, and 35 body bones
+    # turning 0.008 rad at once pushed hands centimetres into the object in stage 3
+    warm = max(int(warmup), 1)
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, lambda i: min(1.0, (i + 1) / warm) * (0.1 + 0.45 * (1 + np.cos(np.pi * min(i / max(steps, 1), 1)))))
     tr = _Tracker(p, patience, tol)
     active = torch.ones(p.batch_size, dtype=torch.bool, device=p.transl.device)
     for it in range(steps):
@@ -364,13 +373,13 @@ def grasp_pose_opt(bm: BodyModel, obj: ObjectGeometry, target_markers: torch.Ten
     n1, n2, n3 = cfg.steps
     lr1, lr2, lr3 = cfg.lrs
     ev.freeze_shape(init.phenotype)
-    p = run_stage(init, ["transl", "global_orient"], n1, lr1, e_fit, cfg.patience, cfg.tol, log)
+    p = run_stage(init, ["transl", "global_orient"], n1, lr1, e_fit, cfg.patience, cfg.tol, log, warmup=cfg.warmup)
     names2 = ["transl", "global_orient", "body_pose"] + (["phenotype"] if cfg.fit_shape else [])
     if cfg.fit_shape:
         ev.unfreeze()
-    p = run_stage(p, names2, n2, lr2, e_fit, cfg.patience, cfg.tol, log)
+    p = run_stage(p, names2, n2, lr2, e_fit, cfg.patience, cfg.tol, log, warmup=cfg.warmup)
     ev.freeze_shape(p.phenotype)
-    p = run_stage(p, ["body_pose", "left_hand", "right_hand", "eyes"], n3, lr3, e_opt, cfg.patience, cfg.tol, log)
+    p = run_stage(p, ["body_pose", "left_hand", "right_hand", "eyes"], n3, lr3, e_opt, cfg.patience, cfg.tol, log, warmup=cfg.warmup)
     with torch.no_grad():
         out, _ = ev(p)
         terms = {k: v.detach() for k, v in full_terms(p, out).items()}

@@ -344,8 +344,8 @@ def vae_loss(model: WholeGraspVAE, batch: dict, out: dict, epoch: int, w: LossWe
 # --- inference --------------------------------------------------------------------------
 @torch.no_grad()
 def sample_grasps(model: WholeGraspVAE, object_points, object_normals, object_height: float, n: int,
-                  seed: int, device=None) -> dict:
-    """Sample n grasps for one object from the prior.
+                  seed: int, device=None, temperature: float = 1.0) -> dict:
+    """Sample n grasps for one object from the prior (z ~ N(0, temperature^2 I); 1 is the paper's).
 
     object_points, object_normals: (P, 3) object-centred (array or tensor), object_height: float.
     Returns numpy-free torch tensors on the model's device:
@@ -370,7 +370,7 @@ def sample_grasps(model: WholeGraspVAE, object_points, object_normals, object_he
         cond = model.condition(pts[None], nrm[None], torch.tensor([float(object_height)], device=device))
         cond = cond.index(torch.zeros(n, dtype=torch.long, device=device))
         g = torch.Generator(device="cpu").manual_seed(int(seed))
-        z = torch.randn(n, model.config.latent, generator=g).to(device)
+        z = (torch.randn(n, model.config.latent, generator=g) * float(temperature)).to(device)
         out = model.decode(z, cond)
     finally:
         model.train(was_training)
