@@ -52,6 +52,30 @@ def _near_side(bm: BodyModel, params: BodyParams, start_xy, object_xy) -> np.nda
     return (j - o) @ (np.asarray(start_xy, np.float64)[:2] - o) > 0.0
 
 
+_WAIST = ("LFWT", "RFWT", "LBWT", "RBWT")
+
+
+def _near_side_markers(markers: torch.Tensor, start_xy, object_xy) -> np.ndarray:
+    """`_near_side` on sampled grasp markers (B, 143, 3) world, before any body is fitted: the pelvis
+    is the mean of the four waist markers (as saga.motion.representation)."""
+    from saga.body.markers import load_marker_set
+
+    names = load_marker_set("grasp143").names
+    pelvis = markers[:, [names.index(k) for k in _WAIST], :2].mean(1).detach().cpu().numpy().astype(np.float64)
+    o = np.asarray(object_xy, np.float64)[:2]
+    return (pelvis - o) @ (np.asarray(start_xy, np.float64)[:2] - o) > 0.0
+
+
+def _near_first(near: np.ndarray, n: int, draw: int, c: int) -> np.ndarray:
+    """Rows to keep when sample i drew rows i*draw..i*draw+draw-1 and keeps c of them: its near-side
+    rows first, in drawing order, then the others. -> (n * c,) indices, sample i owning i*c..i*c+c-1."""
+    rows = []
+    for i in range(n):
+        own = np.arange(i * draw, (i + 1) * draw)
+        rows.append(np.concatenate([own[near[own]], own[~near[own]]])[:c])
+    return np.concatenate(rows)
+
+
 def start_body(bm: BodyModel, pose_name: str, phenotype: torch.Tensor, start_xy=(0.0, 0.0),
                start_facing=(0.0, -1.0)) -> BodyParams:
     """The start pose (B=1) as the pipeline places it: soles on the ground at start_xy, facing start_facing."""
@@ -84,6 +108,9 @@ class PipelineConfig:
     # accepted one with the least interpenetration is kept (a bootstrap batch of 6 takes ~10 s)
     grasp_candidates: int = 6
     grasp_temperature: float = 1.0  # WholeGrasp-VAE prior scale, z ~ N(0, t^2 I) (its weights record says)
+    # VAE samples drawn per kept candidate: with prefer_near_side, the candidates whose sampled waist
+    # markers stand on the start's side go to GraspPose-Opt first (sampling is ~1 ms a grasp, the fit ~5 s)
+    vae_oversample: int = 4
     require_accepted_grasp: bool = True  # a sample whose grasp fails the quality filter fails (not silently kept)
     # stances on the start's side of the object first: the synthesizer draws them, and among accepted
     # candidates they are kept (see _near_side)
@@ -191,8 +218,14 @@ class Pipeline:
             m = n * c
             R, ctr = inp.pose[:3, :3], inp.pose[:3, 3]
             # the VAE sees the object as it stands in the world (gravity and yaw), centred
-            s = sample_grasps(self.grasp_model, inp.points @ R.T, inp.normals @ R.T, float(inp.height), m, seed,
-                              temperature=self.cfg.grasp_temperature)
+            draw = c * max(1, self.cfg.vae_oversample) if self.cfg.prefer_near_side else c
+            s = sample_grasps(self.grasp_model, inp.points @ R.T, inp.normals @ R.T, float(inp.height), n * draw,
+                              seed, temperature=self.cfg.grasp_temperature)
+            if draw > c:  # a stance behind the object makes the approach walk through its support
+                keep = torch.as_tensor(_near_first(
+                    _near_side_markers(s["markers"] + torch.as_tensor(ctr, dtype=torch.float32), inp.start_xy, ctr),
+                    n, draw, c))
+                s = {k: v[keep] if torch.is_tensor(v) else v.index(keep) for k, v in s.items()}
             t["grasp"] = time.perf_counter() - t0
             markers = torch.as_tensor(s["markers"], dtype=torch.float32) + torch.as_tensor(ctr, dtype=torch.float32)
             mc = torch.as_tensor(s["marker_contact"], dtype=torch.float32)

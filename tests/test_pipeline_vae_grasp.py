@@ -144,3 +144,19 @@ def test_motion_cost_is_the_summed_deepest_marker_in_the_support():
     m[1, 1] = torch.tensor([0.5, 0.5, 0.95])  # shallower at the same frame: the deepest counts
     m[2, 1] = torch.tensor([0.5, 0.8, 0.5])  # 0.2 m deep at frame 2
     assert motion_cost(m, box) == pytest.approx(0.3, abs=1e-6)
+
+
+def test_vae_candidates_on_the_start_side_go_to_grasp_pose_opt_first():
+    from saga.body.markers import load_marker_set
+    from saga.pipeline import _near_first, _near_side_markers
+
+    names = load_marker_set("grasp143").names
+    m = torch.zeros(3, len(names), 3)
+    waist = [names.index(k) for k in ("LFWT", "RFWT", "LBWT", "RBWT")]
+    m[0, waist, 0] = -0.5  # pelvis between the start (x = -2) and the object (x = 0)
+    m[1, waist, 0] = 0.5  # behind the object
+    m[2, waist, 1] = 0.6  # beside it, 90 deg: not the start's side
+    m[1, [names.index("ARIEL")], 0] = -3.0  # other markers do not count
+    assert _near_side_markers(m, (-2.0, 0.0), (0.0, 0.0)).tolist() == [True, False, False]
+    near = np.array([False, True, False, True, False, False, False, False])  # 2 samples x 4 draws
+    assert _near_first(near, 2, 4, 2).tolist() == [1, 3, 4, 5]  # sample 1 has none: its first two
