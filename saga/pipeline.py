@@ -47,9 +47,14 @@ def _near_side(bm: BodyModel, params: BodyParams, start_xy, object_xy) -> np.nda
     around or through it and its support: half of the YCB run's grasps did, and 6 of its 7 hand
     steps over 5 cm were among them (docs/benchmarks/pipeline.md)."""
     with torch.no_grad():
-        j = bm(params).joints[:, bm.joint_index("spine05"), :2].cpu().numpy().astype(np.float64)
+        j = bm(params).joints[:, bm.joint_index("spine05"), :2].cpu().numpy()
+    return _start_side(j, start_xy, object_xy)
+
+
+def _start_side(xy: np.ndarray, start_xy, object_xy) -> np.ndarray:
+    """(B, 2) stance points -> (B,) bool: under 90 deg from the start, seen from the object."""
     o = np.asarray(object_xy, np.float64)[:2]
-    return (j - o) @ (np.asarray(start_xy, np.float64)[:2] - o) > 0.0
+    return (np.asarray(xy, np.float64) - o) @ (np.asarray(start_xy, np.float64)[:2] - o) > 0.0
 
 
 _WAIST = ("LFWT", "RFWT", "LBWT", "RBWT")
@@ -61,9 +66,8 @@ def _near_side_markers(markers: torch.Tensor, start_xy, object_xy) -> np.ndarray
     from saga.body.markers import load_marker_set
 
     names = load_marker_set("grasp143").names
-    pelvis = markers[:, [names.index(k) for k in _WAIST], :2].mean(1).detach().cpu().numpy().astype(np.float64)
-    o = np.asarray(object_xy, np.float64)[:2]
-    return (pelvis - o) @ (np.asarray(start_xy, np.float64)[:2] - o) > 0.0
+    pelvis = markers[:, [names.index(k) for k in _WAIST], :2].mean(1).detach().cpu().numpy()
+    return _start_side(pelvis, start_xy, object_xy)
 
 
 def _near_first(near: np.ndarray, n: int, draw: int, c: int) -> np.ndarray:
