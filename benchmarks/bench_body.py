@@ -23,25 +23,13 @@ from saga.body import BodyModel, BodyParams  # noqa: E402
 POSE_ONLY = ["transl", "global_orient", "body_pose", "left_hand", "right_hand", "eyes"]
 
 
-def subset_ids(bm: BodyModel) -> torch.Tensor:
-    """143 grasp markers + both hands + both feet (5,437 rows)."""
+def subset_ids(hands=("left_hand", "right_hand")) -> torch.Tensor:
+    """143 grasp markers + the given hands + both feet (both hands: 5,437 rows)."""
     from saga.body.markers import load_marker_set, load_vertex_sets
 
     vs = load_vertex_sets()
     parts = [torch.as_tensor(load_marker_set("grasp143").vertex_ids)]
-    for k in ("left_hand", "right_hand", "left_foot", "right_foot"):
-        parts.append(torch.as_tensor(vs[k]))
-    return torch.unique(torch.cat(parts).long())
-
-
-def grasp_hand_subset_ids() -> torch.Tensor:
-    """143 grasp markers + the grasping (right) hand + both feet: the issue's marker+hand+feet
-    subset with the hand the losses use (the left hand carries markers only)."""
-    from saga.body.markers import load_marker_set, load_vertex_sets
-
-    vs = load_vertex_sets()
-    parts = [torch.as_tensor(load_marker_set("grasp143").vertex_ids)]
-    for k in ("right_hand", "left_foot", "right_foot"):
+    for k in (*hands, "left_foot", "right_foot"):
         parts.append(torch.as_tensor(vs[k]))
     return torch.unique(torch.cat(parts).long())
 
@@ -83,7 +71,8 @@ def main():
     ap.add_argument("--reps", type=int, default=7)
     args = ap.parse_args()
     bm = BodyModel()
-    subsets = {"markers+hands+feet": subset_ids(bm), "markers+r.hand+feet": grasp_hand_subset_ids(),
+    # the grasping (right) hand only: the left hand carries markers but no loss uses its vertices
+    subsets = {"markers+hands+feet": subset_ids(), "markers+r.hand+feet": subset_ids(("right_hand",)),
                "GraspPose-Opt rows": grasp_opt_ids(),
                "GraspMotion-Opt rows": motion_opt_ids()}
     print(f"machine: {machine_info()}")

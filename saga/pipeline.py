@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any, Optional
+from typing import Any, Optional, Sequence
 
 import numpy as np
 import torch
@@ -60,12 +60,9 @@ def _start_side(xy: np.ndarray, start_xy, object_xy) -> np.ndarray:
 _WAIST = ("LFWT", "RFWT", "LBWT", "RBWT")
 
 
-def _near_side_markers(markers: torch.Tensor, start_xy, object_xy) -> np.ndarray:
-    """`_near_side` on sampled grasp markers (B, 143, 3) world, before any body is fitted: the pelvis
-    is the mean of the four waist markers (as saga.motion.representation)."""
-    from saga.body.markers import load_marker_set
-
-    names = load_marker_set("grasp143").names
+def _near_side_markers(markers: torch.Tensor, names: Sequence[str], start_xy, object_xy) -> np.ndarray:
+    """`_near_side` on sampled grasp markers (B, 143, 3) world (marker `names`), before any body is
+    fitted: the pelvis is the mean of the four waist markers (as saga.motion.representation)."""
     pelvis = markers[:, [names.index(k) for k in _WAIST], :2].mean(1).detach().cpu().numpy()
     return _start_side(pelvis, start_xy, object_xy)
 
@@ -227,7 +224,8 @@ class Pipeline:
                               seed, temperature=self.cfg.grasp_temperature)
             if draw > c:  # a stance behind the object makes the approach walk through its support
                 keep = torch.as_tensor(_near_first(
-                    _near_side_markers(s["markers"] + torch.as_tensor(ctr, dtype=torch.float32), inp.start_xy, ctr),
+                    _near_side_markers(s["markers"] + torch.as_tensor(ctr, dtype=torch.float32),
+                                       self.grasp_markers.names, inp.start_xy, ctr),
                     n, draw, c))
                 s = {k: v[keep] if torch.is_tensor(v) else v.index(keep) for k, v in s.items()}
             t["grasp"] = time.perf_counter() - t0

@@ -142,7 +142,7 @@ def load_models(spec: Optional[str], device: str = "cpu", temperature: Optional[
         if seen[label] > 1:  # two checkpoints of one kind: tell them apart by file
             label = f"{label} ({p.stem})"
         try:
-            tau = float(temperature) if temperature is not None else sampling_temperature(p)
+            tau = float(temperature) if temperature is not None else sampling_temperature(p, meta)
         except ValueError as exc:
             raise EvalError(str(exc)) from None
         out.append(LoadedModel(label, str(p), model.eval(), meta, tau))

@@ -40,43 +40,43 @@ def _load_prior():
         return None
 
 
-def auto_gate(weights_path) -> str | None:
-    """Why 'auto' must not pick these weights, or None. The weights' record may hold
-    {"auto_default": false, "auto_reason": "..."}: shipped for `--grasp vae` and evaluation, but
-    below the quality the default run needs (so `auto` keeps the stand-in, and says why)."""
+def _record(weights_path) -> dict:
+    """The weights' sidecar record, or {} when there is none or it does not parse (a broken record is
+    reported by the checksum check on load)."""
     import json
 
     from synth.weights import sidecar
 
     rec = sidecar(weights_path)
     if not rec.is_file():
-        return None
+        return {}
     try:
-        r = json.loads(rec.read_text())
+        return json.loads(rec.read_text())
     except (OSError, ValueError):
-        return None  # a broken record is reported by the checksum check on load
+        return {}
+
+
+def auto_gate(weights_path) -> str | None:
+    """Why 'auto' must not pick these weights, or None. The weights' record may hold
+    {"auto_default": false, "auto_reason": "..."}: shipped for `--grasp vae` and evaluation, but
+    below the quality the default run needs (so `auto` keeps the stand-in, and says why)."""
+    r = _record(weights_path)
     if r.get("auto_default", True) is False:
         return str(r.get("auto_reason", "its record says it is not for default runs"))
     return None
 
 
-def sampling_temperature(weights_path) -> float:
+def sampling_temperature(weights_path, record: dict | None = None) -> float:
     """The prior temperature a WholeGrasp-VAE record asks for ("sampling_temperature", default 1,
-    the paper's N(0, I)); a value that is not a positive number is an error naming the file."""
-    import json
+    the paper's N(0, I)); a value that is not a positive number is an error naming the file.
+    record: the record already read (else it is read here)."""
     import math
 
     from synth.weights import sidecar
 
-    rec = sidecar(weights_path)
-    if not rec.is_file():
-        return 1.0
-    try:
-        t = json.loads(rec.read_text()).get("sampling_temperature", 1.0)
-    except (OSError, ValueError):
-        return 1.0  # a broken record is reported by the checksum check on load
+    t = (_record(weights_path) if record is None else record).get("sampling_temperature", 1.0)
     if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t) or t <= 0:
-        raise ValueError(f"{rec}: sampling_temperature must be a positive number, got {t!r}")
+        raise ValueError(f"{sidecar(weights_path)}: sampling_temperature must be a positive number, got {t!r}")
     return float(t)
 
 

@@ -157,6 +157,6 @@ def test_vae_candidates_on_the_start_side_go_to_grasp_pose_opt_first():
     m[1, waist, 0] = 0.5  # behind the object
     m[2, waist, 1] = 0.6  # beside it, 90 deg: not the start's side
     m[1, [names.index("ARIEL")], 0] = -3.0  # other markers do not count
-    assert _near_side_markers(m, (-2.0, 0.0), (0.0, 0.0)).tolist() == [True, False, False]
+    assert _near_side_markers(m, names, (-2.0, 0.0), (0.0, 0.0)).tolist() == [True, False, False]
     near = np.array([False, True, False, True, False, False, False, False])  # 2 samples x 4 draws
     assert _near_first(near, 2, 4, 2).tolist() == [1, 3, 4, 5]  # sample 1 has none: its first two
