@@ -131,11 +131,13 @@ class Renderer:
 
     resolution: (W, H) of every rendered camera; each camera's K is rescaled from its
     own (width, height). vertex_colors: mesh name -> (V, 3) linear RGB overriding that
-    mesh's material (used for contact-map views). hide_head: camera name -> radius (m):
-    for that (egocentric) camera, body triangles with a vertex closer than the radius to
-    the camera centre are dropped (made degenerate), and so are the body triangles facing away
-    from it, so it does not see the inside of the head, neck or chest; default {"first": 0.15}.
-    Labels of that camera follow the same geometry.
+    mesh's material (used for contact-map views). hide_head: camera name -> radius (m), for an
+    egocentric camera that sits inside a body: body triangles with a vertex closer than the radius
+    to the camera centre are dropped (made degenerate), and so are the body triangles facing away
+    from it, so it does not see the inside of the head, neck or chest. Default none: the cut leaves
+    holes through which such a camera sees fragments of the far side of the body (torn sheets of
+    shoulder and arm), so scenes put head-worn cameras in front of the face instead
+    (scenes.cameras.first_person_camera). Labels of that camera follow the same geometry.
     """
 
     def __init__(self, scene: AnimatedScene, resolution: tuple[int, int] = (320, 240), spp: int = 16,
@@ -166,7 +168,7 @@ class Renderer:
         self.vertex_colors = vertex_colors or {}
         self.frame = -1
         self._cam_rays: dict = {}
-        self.hide_head = {"first": 0.15} if hide_head is None else dict(hide_head)
+        self.hide_head = dict(hide_head or {})
         self._hidden_for: Optional[str] = None  # camera whose head culling is currently applied
 
         meshes = list(scene.meshes)

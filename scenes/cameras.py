@@ -12,13 +12,15 @@ import numpy as np
 
 from scenes.scene import Camera
 
-# Horizontal FOV (deg), default resolution and near clip of the first-person presets.
+# Horizontal FOV (deg), default resolution, near clip and mount of the first-person presets.
 # HoloLens 2 PV camera ~64.7 deg at 16:9; Project Aria RGB ~110 deg (a fisheye, here a pinhole).
-# The near clip 8 cm keeps the own face out: on Anny's rest mesh no face vertex in the
-# 110 deg frustum is more than 4 cm in front of the eyes' midpoint.
+# ahead: the camera centre sits this far (m) in front of the eyes' midpoint along the face
+# direction, as a head-worn device does. At the eyes it would be inside the head (Anny: 0.8-1.7 cm
+# under the skin) and see the inside of the head and neck; 5 cm ahead it is 2.2-2.7 cm clear of
+# the face in every pose (the head is rigid), so the near clip can be short and nothing is culled.
 FIRST_PERSON_PRESETS = {
-    "hololens2": {"fov_x_deg": 66.0, "width": 1280, "height": 720, "near": 0.08},
-    "aria": {"fov_x_deg": 110.0, "width": 1024, "height": 1024, "near": 0.08},
+    "hololens2": {"fov_x_deg": 66.0, "width": 1280, "height": 720, "near": 0.01, "ahead": 0.05},
+    "aria": {"fov_x_deg": 110.0, "width": 1024, "height": 1024, "near": 0.01, "ahead": 0.05},
 }
 
 
@@ -87,14 +89,26 @@ def anny_head_frames(bone_poses: np.ndarray, bone_labels: list[str]):
 
 def first_person_camera(head_positions: np.ndarray, head_forward: np.ndarray, head_up: np.ndarray,
                         preset: str = "hololens2", width: Optional[int] = None, height: Optional[int] = None,
-                        name: Optional[str] = None, fov_x_deg: Optional[float] = None) -> Camera:
-    """Egocentric camera at head_positions (T, 3) (the eyes' midpoint) looking along head_forward (T, 3)."""
+                        name: Optional[str] = None, fov_x_deg: Optional[float] = None, pitch_deg: float = 0.0,
+                        ahead: Optional[float] = None) -> Camera:
+    """Egocentric camera of a head-worn device.
+
+    head_positions (T, 3): the eyes' midpoint; head_forward, head_up (T, 3): the face direction and
+    the head's up. The camera centre is `ahead` m (default: the preset's) in front of the eyes along
+    head_forward; its axis is pitched `pitch_deg` below head_forward (devices look below the gaze to
+    see the hands).
+    """
     if preset not in FIRST_PERSON_PRESETS:
         raise ValueError(f"unknown first-person preset {preset!r} (have {sorted(FIRST_PERSON_PRESETS)})")
     p = FIRST_PERSON_PRESETS[preset]
     w = int(width or p["width"])
     h = int(height or p["height"])
-    E = world_to_cam_from_axes(np.atleast_2d(head_positions), np.atleast_2d(head_forward), np.atleast_2d(head_up))
+    fwd, up = _normalize(np.atleast_2d(np.asarray(head_forward, np.float64))), np.atleast_2d(np.asarray(head_up, np.float64))
+    pos = np.atleast_2d(np.asarray(head_positions, np.float64)) + float(p["ahead"] if ahead is None else ahead) * fwd
+    a = np.radians(float(pitch_deg))
+    if a:
+        fwd, up = fwd * np.cos(a) - up * np.sin(a), up * np.cos(a) + fwd * np.sin(a)
+    E = world_to_cam_from_axes(pos, fwd, up)
     return Camera(name=name or f"first_person_{preset}", width=w, height=h,
                   K=intrinsics(w, h, fov_x_deg or p["fov_x_deg"]), world_to_cam=E, near=p["near"], far=100.0)
 

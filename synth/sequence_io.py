@@ -129,11 +129,9 @@ def load_scene(seq_dir: Path, resolution: Optional[tuple[int, int]] = None, came
     labels = meta.get("bone_labels")
     if "first" in cameras and labels:
         pos, fwd, up = anny_head_frames(m["bone_poses"], labels)
-        # head-mounted cameras look below the gaze to see the hands: pitch the view down
-        p = np.radians(float(meta.get("first_person_pitch_deg", FIRST_PERSON_PITCH_DEG)))
-        fwd, up = fwd * np.cos(p) - up * np.sin(p), up * np.cos(p) + fwd * np.sin(p)
         cams.append(first_person_camera(pos, fwd, up, preset=meta.get("first_person_preset", FIRST_PERSON_PRESET),
-                                        width=W, height=H, name="first"))
+                                        width=W, height=H, name="first",
+                                        pitch_deg=float(meta.get("first_person_pitch_deg", FIRST_PERSON_PITCH_DEG))))
     if "third" in cameras:
         rng = np.random.default_rng(int(meta.get("seed", 0)) + 7)
         pts = np.concatenate([m["body_vertices"][:, ::50], np.broadcast_to(m["object_vertices"][::20],

@@ -52,11 +52,11 @@ def test_first_person_moves_with_the_head():
     yaw = np.linspace(0, np.pi / 2, T)  # turning left: from -y toward +x (its left side)
     fwd = np.stack([np.sin(yaw), -np.cos(yaw), np.zeros(T)], 1)
     up = np.tile([0, 0, 1.0], (T, 1))
-    cam = first_person_camera(pos, fwd, up, preset="hololens2")
+    cam = first_person_camera(pos, fwd, up, preset="hololens2", ahead=0.0)
     assert cam.world_to_cam.shape == (T, 4, 4)
     assert (cam.width, cam.height) == (1280, 720)
     assert cam.fov_x_deg == pytest.approx(66.0)
-    assert cam.near == pytest.approx(FIRST_PERSON_PRESETS["hololens2"]["near"]) and 0.05 <= cam.near <= 0.1
+    assert cam.near == pytest.approx(FIRST_PERSON_PRESETS["hololens2"]["near"])
     np.testing.assert_allclose(cam.cam_to_world[:, :3, 3], pos, atol=1e-12)
     for t in range(T):
         ahead = pos[t] + 2.0 * fwd[t]
@@ -91,21 +91,47 @@ def test_head_frame_from_eyes():
     assert f[0, 1] < -0.99 and abs(np.dot(f[0], u[0])) < 1e-12
 
 
-def test_anny_head_frames_face_out_of_near_clip():
-    anny = pytest.importorskip("anny")
-    import torch
+def test_first_person_sits_ahead_of_the_eyes_and_pitches_down():
+    pos, fwd, up = np.array([[0.0, 0.0, 1.6]]), np.array([[0.0, -1.0, 0.0]]), np.array([[0.0, 0.0, 1.0]])
+    cam = first_person_camera(pos, fwd, up, preset="aria", pitch_deg=30.0)
+    ahead = FIRST_PERSON_PRESETS["aria"]["ahead"]
+    np.testing.assert_allclose(cam.cam_to_world[0, :3, 3], [0.0, -ahead, 1.6], atol=1e-12)  # along the face
+    axis = cam.cam_to_world[0, :3, 2]
+    np.testing.assert_allclose(axis, [0.0, -np.cos(np.radians(30)), -np.sin(np.radians(30))], atol=1e-12)
 
-    model = anny.Anny().to(torch.float32)
+
+def test_anny_first_person_camera_is_outside_the_head():
+    """At the eyes' midpoint the camera is inside Anny's head (it then sees the inside of the head
+    and neck, and culling the head left torn sheets of shoulder in view); the preset's mount puts it
+    in front of the face, for several body shapes and a head turned and bent down."""
+    pytest.importorskip("anny")
+    import torch
+    import trimesh
+
+    from saga.body.model import BODY_BONES, BodyParams, default_body
+    from scenes.placement import sample_phenotype
+
+    bm = default_body()
+    rng = np.random.default_rng(3)
+    B = 4
+    p = BodyParams.zeros(B).replace(phenotype=torch.as_tensor(np.stack([sample_phenotype(rng) for _ in range(B)]),
+                                                              dtype=torch.float32))
+    pose = p.body_pose.clone()
+    for name, aa in (("neck01", (0.5, 0.0, 0.3)), ("head", (0.4, 0.2, 0.0))):
+        pose[1:, BODY_BONES.index(name)] = torch.tensor(aa)
+    p = p.replace(body_pose=pose)
     with torch.no_grad():
-        out = model()
-    P = out["bone_poses"].numpy()
-    pos, fwd, up = anny_head_frames(P, list(model.bone_labels))
-    assert fwd[0, 1] < -0.95 and up[0, 2] > 0.95  # rest pose: looks along -y, head up is +z
-    cam = first_person_camera(pos, fwd, up, preset="aria")
-    v = out["vertices"][0].numpy().astype(np.float64)
-    uv, z = cam.project(v, 0)
-    in_view = (z > 1e-4) & (uv[:, 0] >= 0) & (uv[:, 0] < cam.width) & (uv[:, 1] >= 0) & (uv[:, 1] < cam.height)
-    assert z[in_view].max() < cam.near  # no own-face vertex beyond the near clip
+        out = bm(p, full=True)
+    labels = list(bm.bone_labels)
+    pos, fwd, up = anny_head_frames(out.bone_poses.numpy(), labels)
+    eyes = pos.copy()
+    cam = first_person_camera(pos, fwd, up, preset="aria", pitch_deg=25.0)
+    faces = bm.faces.numpy()
+    for b in range(B):
+        mesh = trimesh.Trimesh(out.vertices[b].numpy().astype(np.float64), faces, process=False)
+        inside_at_eyes, at_cam = trimesh.proximity.signed_distance(mesh, np.stack([eyes[b], cam.cam_to_world[b, :3, 3]]))
+        assert inside_at_eyes > 0  # trimesh: positive inside
+        assert at_cam < -cam.near  # outside, farther from the skin than the near clip
 
 
 def test_third_person_keeps_targets_in_frame():

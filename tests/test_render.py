@@ -293,3 +293,43 @@ def test_textured_object_uses_its_uvs(tmp_path):
     r_bot, _, _ = pixel_of(s, "top", (0.0, -0.5, 0.0))  # v = 0.25
     assert img[r_top, c, 0] > 0.5 and img[r_top, c, 2] < 0.1
     assert img[r_bot, c, 2] > 0.5 and img[r_bot, c, 0] < 0.1
+
+
+def test_anny_first_person_view_sees_only_the_outside_of_the_body():
+    """The head-worn camera of scenes.cameras sits in front of the face, so the default renderer
+    (no culling) sees the body from outside: body pixels face the camera. At the eyes' midpoint
+    (inside the head) most of them are the inside of the head; culling it (the old default) showed
+    torn sheets of the far shoulder through the neck."""
+    pytest.importorskip("anny")
+    import torch
+
+    from render.camera import pixel_rays
+    from saga.body.model import BODY_BONES, BodyParams, default_body
+    from scenes.cameras import anny_head_frames, first_person_camera
+    from scenes.scene import AnimatedScene, Light
+
+    bm = default_body()
+    p = BodyParams.zeros(1)
+    pose = p.body_pose.clone()
+    for name, aa in (("spine02", (0.6, 0.0, 0.0)), ("neck01", (0.5, 0.0, 0.0)), ("head", (0.4, 0.0, 0.0)),
+                     ("upperarm01.R", (0.6, 0.0, 0.0)), ("upperarm01.L", (0.6, 0.0, 0.0))):
+        pose[0, BODY_BONES.index(name)] = torch.tensor(aa)  # bent forward, looking down, arms forward
+    with torch.no_grad():
+        out = bm(p.replace(body_pose=pose), full=True)
+    V = out.vertices[0].numpy().astype(np.float32)
+    body = MeshTrack("body", bm.faces.numpy().astype(np.int32), V[None], segment="body")
+    pos, fwd, up = anny_head_frames(out.bone_poses.numpy(), list(bm.bone_labels))
+    fronts = {}
+    for ahead in (None, 0.0):
+        cam = first_person_camera(pos, fwd, up, preset="aria", width=W, height=H, name="first", pitch_deg=25.0,
+                                  ahead=ahead)
+        s = AnimatedScene(fps=30, num_frames=1, meshes=[body], cameras=[cam], lights=[Light("env", intensity=1.0)])
+        r = Renderer(s, resolution=(W, H), spp=1)
+        assert r.hide_head == {}
+        lab = r.labels("first")
+        _, d, _ = pixel_rays(r.K["first"], cam.world_to_cam[0], W, H)
+        hit = np.isin(lab["segmentation"].ravel(), list(BODY_IDS))
+        assert hit.sum() > 0.15 * W * H, hit.sum()  # chest and both arms
+        fronts[ahead] = float(np.mean((lab["normal"].reshape(-1, 3)[hit] * d[hit]).sum(1) < 0))
+    assert fronts[None] > 0.98, fronts
+    assert fronts[0.0] < 0.5, fronts  # the check sees the difference
