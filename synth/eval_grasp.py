@@ -1,8 +1,9 @@
 """`synth eval grasp --weights A.pt[,B.pt...]`: whole-body grasps in the paper's Table 1 form.
 
 For each object (default: the validation objects of `--data` found in the `--objects`
-libraries, plus the built-in library) and ONE seeded placement per object (scenes.placement,
-the `synth data grasps` height range), n grasps (default 16, one batch) come from:
+libraries, plus the built-in library) and one seeded placement per object (scenes.placement,
+the `synth data grasps` height range; `--placements K`: K of them, seeds SEED..SEED+K-1),
+n grasps (default 16, one batch) come from:
   - each model checkpoint (WholeGrasp-VAE, WholeGrasp-single, GrabNet-style), evaluated
       w/o opt.: bodies recovered from the sampled markers with E_fit + E_cont^g only (the
                 paper's footnote; GrabNet-style: its decoded body parameters as they are),
@@ -12,7 +13,8 @@ the `synth data grasps` height range), n grasps (default 16, one batch) come fro
     (an optimization method: one row, all n candidates, plus its quality-filter pass rate).
 Metrics (saga.metrics, whole body mesh vs object mesh): APD of the 143 markers (m; w/o rows:
 the sampled markers, w/ rows: the optimized bodies' markers), contact ratio (some body vertex
-within 5 mm), interpenetration volume (cm^3) and depth (cm), means over samples then objects.
+within 5 mm), interpenetration volume (cm^3) and depth (cm), means over samples then over
+(object, placement) records. The APD target compares each unseen object's mean over its placements.
 Seconds per grasp = (sampling + full GraspPose-Opt) / n, one batch of n.
 
 WholeGrasp-single heuristic contact (paper appendix, E_cont^h): models without contact outputs
@@ -33,7 +35,7 @@ import platform
 import sys
 import time
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Optional
 
@@ -71,6 +73,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="evaluate these object ids only (default: the --data validation objects + the built-in library)")
     p.add_argument("--n", type=int, default=16, help="grasps per object and method, one batch (default 16)")
     p.add_argument("--seed", type=int, default=0, help="placement, body shape and sampling seed")
+    p.add_argument("--placements", type=int, default=1, metavar="K",
+                   help="placements per object, seeds SEED..SEED+K-1 (default 1); the APD target then compares "
+                        "each object's mean over its placements (one batch's APD varies by +-25%% between "
+                        "placements)")
     p.add_argument("--height-range", default="0.7,1.5", help="object height range in m (as `synth data grasps`)")
     p.add_argument("--temperature", type=float, default=None, metavar="T",
                    help="prior temperature, z ~ N(0, T^2 I) (default: each weights record's sampling_temperature, "
@@ -481,12 +487,26 @@ def check_targets(results: list[dict]) -> dict:
              "depth_cm<=0.2": w["depth_cm"] <= TARGETS["depth_cm"],
              "seconds_per_grasp<=10": w["seconds_per_grasp"] <= TARGETS["seconds_per_grasp"],
              "cpu_seconds_per_grasp<=10": w["cpu_seconds_per_grasp"] <= TARGETS["seconds_per_grasp"]}
-        per_obj = [r for r in unseen if BOOTSTRAP in r["methods"] and name in r["methods"]]
-        if per_obj:  # APD at least the bootstrap grasps' for the same object and placement
-            t["apd>=bootstrap (every unseen object)"] = all(
-                r["methods"][name]["with"]["apd"] >= r["methods"][BOOTSTRAP]["with"]["apd"] for r in per_obj)
+        per_obj = apd_by_object(unseen, name)
+        if per_obj:  # APD at least the bootstrap grasps' for the same object and placements
+            t["apd>=bootstrap (every unseen object)"] = all(o["model"] >= o["bootstrap"] for o in per_obj.values())
         out[name] = {k: bool(v) for k, v in t.items()}
     return out
+
+
+def apd_by_object(results: list[dict], name: str) -> dict:
+    """Per object: mean w/ opt. APD of model `name` and of the bootstrap synthesizer over the object's
+    placements (the records holding both), and how many placements the model matched or beat it at."""
+    out: dict = {}
+    for r in results:
+        if BOOTSTRAP in r["methods"] and name in r["methods"]:
+            a, b = r["methods"][name]["with"]["apd"], r["methods"][BOOTSTRAP]["with"]["apd"]
+            o = out.setdefault(r["object"], {"model": [], "bootstrap": []})
+            o["model"].append(a)
+            o["bootstrap"].append(b)
+    return {k: {"model": float(np.mean(v["model"])), "bootstrap": float(np.mean(v["bootstrap"])),
+                "placements": len(v["model"]), "wins": int(sum(a >= b for a, b in zip(v["model"], v["bootstrap"])))}
+            for k, v in out.items()}
 
 
 def _fmt(x: float, nd: int) -> str:
@@ -496,7 +516,7 @@ def _fmt(x: float, nd: int) -> str:
 def markdown(res: dict) -> str:
     s = res["settings"]
     lines = [f"# Whole-body grasp evaluation (Table 1 form)", "",
-             f"{s['n']} grasps per object and method, one placement per object (seed {s['seed']}, heights "
+             f"{s['n']} grasps per object and method, {_placements_text(s)} (heights "
              f"{s['height_range'][0]}-{s['height_range'][1]} m); GraspPose-Opt steps {tuple(s['opt_steps'])}, "
              f"synthesizer steps {tuple(s['synth_steps'])}; prior temperature "
              f"{', '.join(f'{t:g}' for t in s.get('temperatures', [])) or '1'}; {s['threads']} torch thread(s) on "
@@ -527,22 +547,33 @@ def markdown(res: dict) -> str:
                 lines.append(f"| {BOOTSTRAP}, accepted grasps only (APD) | {_fmt(r['apd_accepted'], 3)} "
                              f"| | | | | |")
         lines.append("")
-    lines += ["## Per object, w/ opt.", "", "| Object | unseen | Method | APD | Contact | Vol. [cm³] | Depth [cm] |",
-              "|---|---|---|---|---|---|---|"]
+    lines += ["## Per object and placement, w/ opt.", "",
+              "| Object | seed | unseen | Method | APD | Contact | Vol. [cm³] | Depth [cm] |", "|---|---|---|---|---|---|---|---|"]
     for r in res["objects"]:
         for name, mr in r["methods"].items():
             w = mr["with"]
-            lines.append(f"| {r['object']} | {'yes' if r['unseen'] else 'no'} | {name} | {_fmt(w['apd'], 3)} | "
-                         f"{_fmt(w['contact_ratio'], 2)} | {_fmt(w['volume_cm3'], 2)} | {_fmt(w['depth_cm'], 2)} |")
+            lines.append(f"| {r['object']} | {r.get('seed', s['seed'])} | {'yes' if r['unseen'] else 'no'} | {name} | "
+                         f"{_fmt(w['apd'], 3)} | {_fmt(w['contact_ratio'], 2)} | {_fmt(w['volume_cm3'], 2)} | "
+                         f"{_fmt(w['depth_cm'], 2)} |")
     lines += ["", "## Targets (unseen objects, w/ opt.)", ""]
     for name, t in res["targets"].items():
         if isinstance(t, dict):
             lines.append(f"- {name}: " + ", ".join(f"{k} {'PASS' if v else 'FAIL'}" for k, v in t.items()))
+            unseen = [r for r in res["objects"] if r["unseen"]]
+            for oid, o in apd_by_object(unseen, name).items():
+                lines.append(f"  - APD on {oid}: {o['model']:.3f} vs the synthesizer's {o['bootstrap']:.3f} "
+                             f"(mean of {o['placements']} placement(s); at least as high at {o['wins']})")
         else:
             lines.append(f"- {t}")
     lines += ["", "Paper (GRAB, SMPL-X), for orientation: " + "; ".join(
         f"{k} {v[0]} / {v[1]} / {v[2]} / {v[3]}" for k, v in PAPER_TABLE1.items()), ""]
     return "\n".join(lines)
+
+
+def _placements_text(s: dict) -> str:
+    k = int(s.get("placements", 1))
+    return (f"one placement per object (seed {s['seed']}" if k == 1 else
+            f"{k} placements per object (seeds {s['seed']}-{s['seed'] + k - 1}, each its own body shapes and samples")
 
 
 def _clean(o):
@@ -734,7 +765,8 @@ def evaluate_object(obj, unseen: bool, models: list[LoadedModel], prior, cfg: Ev
 
     bm = default_body("cpu")
     scene = make_scene(obj, cfg.seed, cfg.n, cfg.height_range, unseen)
-    rec = {"object": obj.id, "source": obj.source, "unseen": unseen, "placement": scene.placement.to_json(),
+    rec = {"object": obj.id, "seed": cfg.seed, "source": obj.source, "unseen": unseen,
+           "placement": scene.placement.to_json(),
            "methods": {}}
     sheets = {}
     for name in [m.label for m in models] + ([BOOTSTRAP] if cfg.bootstrap else []):
@@ -778,6 +810,9 @@ def evaluate(args, progress=None) -> tuple[dict, dict, dict]:
         raise EvalError(f"--n must be at least 2 (APD needs two samples), got {args.n}")
     if args.workers < 1:
         raise EvalError(f"--workers must be at least 1, got {args.workers}")
+    placements = int(getattr(args, "placements", 1))
+    if placements < 1:
+        raise EvalError(f"--placements must be at least 1, got {placements}")
     opt_steps = (60, 80, 100) if args.fast else _steps(args.opt_steps, 3, "--opt-steps")
     synth_steps = (50, 40) if args.fast else _steps(args.synth_steps, 2, "--synth-steps")
     try:
@@ -805,7 +840,8 @@ def evaluate(args, progress=None) -> tuple[dict, dict, dict]:
     cfg = EvalConfig(args.n, args.seed, hr, opt_steps, synth_steps, not args.no_volume, not args.no_bootstrap,
                      not args.no_without)
     n_methods = len(models) + int(cfg.bootstrap)
-    bar = progress(total=len(objects) * n_methods) if progress else None
+    jobs_in = [(o, seed) for o in objects for seed in range(args.seed, args.seed + placements)]
+    bar = progress(total=len(jobs_in) * n_methods) if progress else None
     load = " ".join(f"{x:.2f}" for x in __import__("os").getloadavg())
     by_object: dict = {}
     t_all = time.perf_counter()
@@ -818,31 +854,35 @@ def evaluate(args, progress=None) -> tuple[dict, dict, dict]:
             else:
                 bar.set_postfix_str(label)
 
-        for obj in objects:
-            by_object[obj.id] = evaluate_object(obj, unseen(obj.id), models, prior, cfg, on_method)
+        for obj, seed in jobs_in:
+            by_object[obj.id, seed] = evaluate_object(obj, unseen(obj.id), models, prior, replace(cfg, seed=seed),
+                                                      on_method)
     else:  # objects in parallel processes (one torch thread each); rows keep the object order
         import multiprocessing as mp
 
         ctx = mp.get_context("spawn")
         with ctx.Pool(args.workers, initializer=_init_worker,
                       initargs=(args.weights, prior, max(1, int(args.threads)), args.temperature)) as pool:
-            jobs = {o.id: pool.apply_async(_worker_job, (o, unseen(o.id), cfg)) for o in objects}
+            jobs = {(o.id, seed): pool.apply_async(_worker_job, (o, unseen(o.id), replace(cfg, seed=seed)))
+                    for o, seed in jobs_in}
             pending = dict(jobs)
             while pending:
-                for oid, job in list(pending.items()):
+                for key, job in list(pending.items()):
                     if job.ready():
-                        by_object[oid] = job.get()  # re-raises a worker's error here
-                        del pending[oid]
+                        by_object[key] = job.get()  # re-raises a worker's error here
+                        del pending[key]
                         if bar is not None:
                             bar.update(n_methods)
-                            bar.set_postfix_str(f"done {oid}")
+                            bar.set_postfix_str(f"done {key[0]} (seed {key[1]})")
                 time.sleep(0.5)
     if bar is not None:
         bar.close()
-    results = [by_object[o.id][0] for o in objects]
-    sheets = {(oid, name): sh for oid, (_, shs) in by_object.items() for name, sh in shs.items()}
+    results = [by_object[o.id, seed][0] for o, seed in jobs_in]
+    # the sheet shows the first placement's samples
+    sheets = {(oid, name): sh for (oid, seed), (_, shs) in by_object.items() if seed == args.seed
+              for name, sh in shs.items()}
     res = {
-        "settings": {"n": args.n, "seed": args.seed, "height_range": list(hr), "opt_steps": list(opt_steps),
+        "settings": {"n": args.n, "seed": args.seed, "placements": placements, "height_range": list(hr), "opt_steps": list(opt_steps),
                      "synth_steps": list(synth_steps), "volume": cfg.volume, "without": cfg.without,
                      "threads": torch.get_num_threads(),
                      "workers": args.workers, "weights": [m.path for m in models],

@@ -162,3 +162,26 @@ def test_dataset_split_and_heuristic_prior(tmp_path):
     assert heuristic_threshold(np.r_[np.full(10, 0.9), np.zeros(10)]) == 0.7
     with pytest.raises(EvalError, match="not found"):
         dataset_split(tmp_path / "missing")
+
+
+def test_placements_give_one_record_each_and_the_apd_target_uses_their_means(weights, tmp_path):
+    from synth.cli import main
+    from synth.eval_grasp import BOOTSTRAP, apd_by_object
+
+    js, md = tmp_path / "e.json", tmp_path / "e.md"
+    assert main(_argv(weights, tmp_path, "--no-without", "--no-volume", "--placements", "2", "--seed", "3",
+                      "--json", str(js), "--md", str(md))) == 0
+    res = json.loads(js.read_text())
+    recs = res["objects"]
+    assert [r["seed"] for r in recs] == [3, 4] and res["settings"]["placements"] == 2
+    assert recs[0]["placement"] != recs[1]["placement"]  # each seed its own placement
+    o = apd_by_object(recs, "WholeGrasp")[OBJECT]
+    wg = [r["methods"]["WholeGrasp"]["with"]["apd"] for r in recs]
+    bs = [r["methods"][BOOTSTRAP]["with"]["apd"] for r in recs]
+    assert o["model"] == pytest.approx(np.mean(wg)) and o["bootstrap"] == pytest.approx(np.mean(bs))
+    assert o["placements"] == 2 and o["wins"] == sum(a >= b for a, b in zip(wg, bs))
+    assert res["targets"]["WholeGrasp"]["apd>=bootstrap (every unseen object)"] == (np.mean(wg) >= np.mean(bs))
+    assert res["summary"]["all"]["WholeGrasp"]["with"]["apd"] == pytest.approx(np.mean(wg))
+    text = md.read_text()
+    assert "2 placements per object (seeds 3-4" in text and f"APD on {OBJECT}" in text
+    assert main(_argv(weights, tmp_path, "--placements", "0")) == 2
