@@ -33,7 +33,7 @@ def main() -> None:
     from saga.grasp.optimize import grasp_pose_opt
     from saga.grasp.vae import sample_grasps
     from scenes.objects import load_builtin
-    from synth.eval_grasp import _opt_config, _steps, heuristic_marker_contact, load_models, make_scene
+    from synth.eval_grasp import _opt_config, _steps, load_models, make_scene
 
     lm = load_models(a.weights)[0]
     scene = make_scene(load_builtin(ids=[a.object])[0], a.seed, a.n, (0.7, 1.5), True)
@@ -42,13 +42,13 @@ def main() -> None:
     print(f"machine: {machine_info()}; load avg {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     w0, c0 = time.perf_counter(), time.process_time()
     s = sample_grasps(lm.model, scene.gobj.points @ R.T, scene.gobj.normals @ R.T, float(scene.placement.height),
-                      a.n, a.seed)
+                      a.n, a.seed, temperature=lm.temperature)  # the record's sampling temperature
     ws, cs = time.perf_counter() - w0, time.process_time() - c0
     markers = s["markers"] + torch.as_tensor(c)
     if "marker_contact" in s:
         mc, oc = s["marker_contact"], s["object_contact"]
-    else:  # no prior given here: the heuristic term is off, which costs the same per step
-        mc, oc = heuristic_marker_contact(None, markers, scene), torch.zeros(a.n, scene.gobj.points.shape[0])
+    else:  # no contact outputs and no prior given here: the contact terms get zeros (same cost per step)
+        mc, oc = torch.zeros(a.n, markers.shape[1]), torch.zeros(a.n, scene.gobj.points.shape[0])
     init = None
     if "body_params" in s:
         init = s["body_params"].replace(transl=s["body_params"].transl + torch.as_tensor(c)).detach()
@@ -56,7 +56,7 @@ def main() -> None:
     _, info = grasp_pose_opt(bm, scene.geometry(a.n), markers, mc, oc, init,
                              _opt_config(_steps(a.opt_steps, 3, "--opt-steps"), True))
     wo, co = time.perf_counter() - w1, time.process_time() - c1
-    print(f"{lm.label} on {a.object}, batch {a.n}, GraspPose-Opt steps {a.opt_steps}: sampling {ws:.2f} s wall "
+    print(f"{lm.label} (T = {lm.temperature:g}) on {a.object}, seed {a.seed}, batch {a.n}, GraspPose-Opt steps {a.opt_steps}: sampling {ws:.2f} s wall "
           f"({cs:.2f} s CPU), GraspPose-Opt {wo:.1f} s wall ({co:.1f} s CPU) -> "
           f"{(ws + wo) / a.n:.2f} s per grasp wall, {(cs + co) / a.n:.2f} s CPU; "
           f"marker error after opt {float(info['marker_err'].mean()) * 100:.1f} cm")

@@ -458,7 +458,7 @@ def _mean(xs) -> float:
 def aggregate(results: list[dict], unseen_only: bool) -> dict:
     """Means over objects of each (method, variant): metrics + seconds per grasp."""
     objs = [r for r in results if r["unseen"] or not unseen_only]
-    out: dict = {"objects": [r["object"] for r in objs]}
+    out: dict = {"objects": list(dict.fromkeys(r["object"] for r in objs))}  # ids once, in order
     for name, var in _rows(objs):
         vals = [r["methods"][name] for r in objs if name in r["methods"]]
         row = {k: _mean([v[var][k] for v in vals]) for k in (*METRICS, "hand_contact_ratio", "accepted_rate")}
