@@ -112,6 +112,11 @@ class PipelineConfig:
     # VAE samples drawn per kept candidate: with prefer_near_side, the candidates whose sampled waist
     # markers stand on the start's side go to GraspPose-Opt first (sampling is ~1 ms a grasp, the fit ~5 s)
     vae_oversample: int = 4
+    # after GraspPose-Opt, the synthesizer's last stage (saga.grasp.synthesize.finish_pose): the face
+    # turns to the object and the free arm hangs, the grasp unchanged. The shipped WholeGrasp-VAE's
+    # training grasps predate that stage: without it its end poses look 33-112 deg away from the object
+    # (out of the egocentric view) with the left upper arm 47-70 deg out (the synthesizer's: 5-15, 1-18)
+    vae_finish: bool = True
     require_accepted_grasp: bool = True  # a sample whose grasp fails the quality filter fails (not silently kept)
     # stances on the start's side of the object first: the synthesizer draws them, and among accepted
     # candidates they are kept (see _near_side)
@@ -237,6 +242,10 @@ class Pipeline:
             geom = inp.grasp_geometry(m, self.bm.device)
             params, info = grasp_pose_opt(self.bm, geom, markers.to(self.bm.device), mc.to(self.bm.device),
                                           oc.to(self.bm.device), None, cfg)
+            if self.cfg.vae_finish:
+                from saga.grasp.synthesize import finish_pose
+
+                params = finish_pose(self.bm, params, geom)
             lab = grasp_labels(self.bm, params, geom, keep_vertices=True)
             self._check_body_volume(lab, lab.pop("vertices"), inp, np.ones(m, bool))
             near = _near_side(self.bm, params, inp.start_xy, ctr) if self.cfg.prefer_near_side else None

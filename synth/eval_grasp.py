@@ -95,8 +95,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sheet-object", default=None, metavar="ID", help="object of the sheet (default: first unseen)")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads per process (default 1)")
     p.add_argument("--workers", type=int, default=1,
-                   help="objects evaluated in parallel processes (default 1; s/grasp is per process, so use at most "
-                        "one worker per free core)")
+                   help="objects (and their placements) evaluated in parallel processes (default 1; s/grasp is per "
+                        "process, so use at most one worker per free core)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -516,7 +516,7 @@ def _fmt(x: float, nd: int) -> str:
 def markdown(res: dict) -> str:
     s = res["settings"]
     lines = [f"# Whole-body grasp evaluation (Table 1 form)", "",
-             f"{s['n']} grasps per object and method, {_placements_text(s)} (heights "
+             f"{s['n']} grasps per object and method, {_placements_text(s)}, heights "
              f"{s['height_range'][0]}-{s['height_range'][1]} m); GraspPose-Opt steps {tuple(s['opt_steps'])}, "
              f"synthesizer steps {tuple(s['synth_steps'])}; prior temperature "
              f"{', '.join(f'{t:g}' for t in s.get('temperatures', [])) or '1'}; {s['threads']} torch thread(s) on "

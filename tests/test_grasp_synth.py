@@ -105,3 +105,47 @@ def test_stand_near_draws_stances_on_the_start_side():
     # without it the stance side follows the object's random yaw; with it the start's side wins
     assert 0.2 < np.mean(near[None]) < 0.8
     assert np.mean(near["start"]) > 0.95
+
+
+def test_finish_pose_turns_the_face_and_drops_the_free_arm_of_any_grasp_only():
+    """finish_pose (the synthesizer's last stage, also run on WholeGrasp-VAE grasps by the pipeline)
+    moves the neck, head and left arm alone: a body looking ahead with its left arm raised ends up
+    facing an object low at its right with the arm down, and every other parameter is unchanged."""
+    from saga.body.model import BODY_BONES, BodyParams, default_body
+    from saga.grasp.optimize import ObjectGeometry
+    from saga.grasp.synthesize import _LEFT_ARM_MASK, _NECK_MASK, finish_pose, prepare_object
+    from scenes.objects import load_builtin
+
+    bm = default_body()
+    g = prepare_object(load_builtin(ids=["soup_can"])[0])
+    p = BodyParams.zeros(2)
+    p.transl[:, 2] = float(bm.standing_height(p.phenotype)[0])
+    p.body_pose[:, BODY_BONES.index("upperarm01.L")] = torch.tensor([1.2, 0.0, 0.0])  # raised forward
+    with torch.no_grad():
+        P0 = bm(p).bone_poses
+    head, eyes = bm.joint_index("head"), [bm.joint_index(f"eye.{k}") for k in "LR"]
+    eye = 0.5 * (P0[:, eyes[0], :3, 3] + P0[:, eyes[1], :3, 3])
+    pose = np.repeat(np.eye(4, dtype=np.float32)[None], 2, 0)
+    pose[:, :3, 3] = (eye[0] + torch.tensor([-0.35, -0.45, -0.6])).numpy()  # front right, low
+    geom = ObjectGeometry.from_object(g.points, g.normals, g.sdf, pose, None)
+
+    def angles(P):
+        d = torch.nn.functional.normalize(geom.points.mean(1) - 0.5 * (P[:, eyes[0], :3, 3] + P[:, eyes[1], :3, 3]), dim=-1)
+        gaze = torch.rad2deg(torch.arccos((torch.nn.functional.normalize(P[:, head, :3, 2], dim=-1) * d).sum(-1)))
+        arm = P[:, bm.joint_index("lowerarm01.L"), :3, 3] - P[:, bm.joint_index("upperarm01.L"), :3, 3]
+        return gaze, torch.rad2deg(torch.arccos(-torch.nn.functional.normalize(arm, dim=-1)[:, 2]))
+
+    g0, a0 = angles(P0)
+    q = finish_pose(bm, p, geom)
+    with torch.no_grad():
+        P1 = bm(q).bone_poses
+    g1, a1 = angles(P1)
+    assert (g0 > 35).all() and (a0 > 60).all()
+    assert (g1 < 0.6 * g0).all() and (g1 < 30).all(), (g0, g1)
+    assert (a1 < 35).all(), (a0, a1)
+    moved = (_NECK_MASK + _LEFT_ARM_MASK) > 0
+    torch.testing.assert_close(q.body_pose[:, ~moved], p.body_pose[:, ~moved], rtol=0, atol=0)
+    for k in ("transl", "global_orient", "right_hand", "left_hand", "phenotype"):
+        torch.testing.assert_close(getattr(q, k), getattr(p, k), rtol=0, atol=0)
+    wrist = bm.joint_index("wrist.R")
+    torch.testing.assert_close(P1[:, wrist], P0[:, wrist], rtol=0, atol=1e-6)

@@ -277,6 +277,62 @@ def _yaw_rot(yaw: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+def _posture(p: BodyParams, bone_w: torch.Tensor, prior) -> torch.Tensor:
+    """(B,) the synthesizer's posture prior: weighted L2 on the body axis-angles, joint limits, the
+    learned pose prior (if any) and an upright pelvis."""
+    e = (bone_w[None, :, None] * p.body_pose.square()).flatten(1).sum(1) + 10.0 * body_limit_loss(p.body_pose)
+    if prior is not None:
+        e = e + 0.001 * prior.nll(p.body_pose)
+    Rg = rot6d_to_matrix(p.global_orient)
+    return e + 5.0 * (1.0 - Rg[:, 2, 2])  # keep the pelvis roughly upright
+
+
+def finish_pose(bm: BodyModel, p: BodyParams, geom: ObjectGeometry, cfg: Optional[SynthConfig] = None,
+                ev: Optional[Evaluator] = None) -> BodyParams:
+    """The synthesizer's last stage, for any grasp: the neck and head turn the face towards the
+    object (an egocentric camera sees what is grasped) and the free (left) arm hangs, clear of the
+    object, the support and the ground. Only the neck, head and left-arm bones move (a gradient
+    mask), none of them on the path to the right hand, so the grasp itself is unchanged.
+
+    p: (B,) grasps; geom: the object at its B placements (ObjectGeometry, world). ev: an Evaluator
+    with a "body" vertex subset and the shape frozen (default: one for p's phenotypes).
+    Returns new BodyParams (p when cfg.finish_steps is 0 or both weights are 0).
+    """
+    cfg = cfg or SynthConfig()
+    mask = cfg.gaze_weight * _NECK_MASK + cfg.free_arm_weight * _LEFT_ARM_MASK
+    if cfg.finish_steps <= 0 or not bool(mask.any()):
+        return p
+    dev = p.body_pose.device
+    own = ev is None
+    if own:
+        parts = grasp_parts(dev)
+        ev = Evaluator(bm, parts, {"body": parts.body})
+        ev.freeze_shape(p.phenotype.detach())
+    prior, bone_w = _body_prior(), _BONE_W.to(dev)
+    head_j, eye_j = bm.joint_index("head"), [bm.joint_index(f"eye.{s}") for s in "LR"]
+    shoulder_j, elbow_j = bm.joint_index("upperarm01.L"), bm.joint_index("lowerarm01.L")
+    obj_centre = geom.points.mean(1)  # (B, 3)
+    down = torch.tensor([0.0, 0.0, -1.0], device=dev)
+
+    def e_finish(p):
+        out, P = ev(p)
+        arm = P[:, elbow_j, :3, 3] - P[:, shoulder_j, :3, 3]
+        eye = 0.5 * (P[:, eye_j[0], :3, 3] + P[:, eye_j[1], :3, 3])
+        e = (cfg.gaze_weight * L.gaze_loss(P[:, head_j, :3, 2], eye, obj_centre, cfg.gaze_cone_deg)  # head +z = face
+             + cfg.free_arm_weight * L.cone_loss(arm, down.expand_as(arm), cfg.free_arm_cone_deg)
+             + _posture(p, bone_w, prior))
+        e = e + 300.0 * L.body_clearance_loss(geom.query(out["body"]), 0.01) + 1000.0 * L.below_ground_loss(out["body"])
+        if geom.support_lo is not None:
+            e = e + 300.0 * L.support_collision_loss(out["body"], geom.support_lo, geom.support_hi, margin=0.005)
+        return e
+
+    p = run_stage(p, ["body_pose"], cfg.finish_steps, cfg.finish_lr, e_finish, cfg.patience, 1e-4,
+                  grad_masks={"body_pose": (mask > 0).float().to(dev)[None, :, None]})
+    if own:
+        ev.unfreeze()
+    return p
+
+
 def synthesize_batch(bm: BodyModel, gobj: GraspObject, poses: np.ndarray, support_boxes: Optional[np.ndarray],
                      phenotypes: np.ndarray, rng: np.random.Generator, cfg: Optional[SynthConfig] = None,
                      stand_near: Optional[np.ndarray] = None):
@@ -337,12 +393,7 @@ def synthesize_batch(bm: BodyModel, gobj: GraspObject, poses: np.ndarray, suppor
     palmar = parts.palmar.to(dev).float()
 
     def posture(p):
-        e = (bone_w[None, :, None] * p.body_pose.square()).flatten(1).sum(1) + 10.0 * body_limit_loss(p.body_pose)
-        if prior is not None:
-            e = e + 0.001 * prior.nll(p.body_pose)
-        Rg = rot6d_to_matrix(p.global_orient)
-        e = e + 5.0 * (1.0 - Rg[:, 2, 2])  # keep the pelvis roughly upright
-        return e
+        return _posture(p, bone_w, prior)
 
     def common(p, out, terms=None):
         sol = out["soles"]
@@ -363,20 +414,6 @@ def synthesize_batch(bm: BodyModel, gobj: GraspObject, poses: np.ndarray, suppor
     def wrist_err(poses_):
         W = poses_[:, wrist_j]
         return (W[:, :3, 3] - tw_t).norm(dim=-1), (W[:, :3, :3] - Rw_t).square().sum((1, 2))
-
-    head_j, eye_j = bm.joint_index("head"), [bm.joint_index(f"eye.{s}") for s in "LR"]
-    obj_centre = geom.points.mean(1)  # (B, 3)
-
-    shoulder_j, elbow_j = bm.joint_index("upperarm01.L"), bm.joint_index("lowerarm01.L")
-    down = torch.tensor([0.0, 0.0, -1.0], device=dev)
-
-    def free_arm(P):
-        arm = P[:, elbow_j, :3, 3] - P[:, shoulder_j, :3, 3]
-        return L.cone_loss(arm, down.expand_as(arm), cfg.free_arm_cone_deg)
-
-    def gaze(P):
-        eye = 0.5 * (P[:, eye_j[0], :3, 3] + P[:, eye_j[1], :3, 3])
-        return L.gaze_loss(P[:, head_j, :3, 2], eye, obj_centre, cfg.gaze_cone_deg)  # head +z = face
 
     def e_ik(p, terms=None):
         out, P = ev(p)
@@ -421,19 +458,7 @@ def synthesize_batch(bm: BodyModel, gobj: GraspObject, poses: np.ndarray, suppor
 
     p = run_stage(p, ["right_hand", "body_pose", "transl", "global_orient"], cfg.close_steps, cfg.close_lr, e_close,
                   cfg.patience, 1e-4)
-    mask = cfg.gaze_weight * _NECK_MASK + cfg.free_arm_weight * _LEFT_ARM_MASK
-    if cfg.finish_steps > 0 and bool(mask.any()):
-        # last, so the grasp is as without it: the neck, head and left arm are on no path to the right hand
-        def e_finish(p):
-            out, P = ev(p)  # clear of the object, the support and the ground as in `common`
-            e = cfg.gaze_weight * gaze(P) + cfg.free_arm_weight * free_arm(P) + posture(p)
-            e = e + 300.0 * L.body_clearance_loss(geom.query(out["body"]), 0.01) + 1000.0 * L.below_ground_loss(out["body"])
-            if geom.support_lo is not None:
-                e = e + 300.0 * L.support_collision_loss(out["body"], geom.support_lo, geom.support_hi, margin=0.005)
-            return e
-
-        p = run_stage(p, ["body_pose"], cfg.finish_steps, cfg.finish_lr, e_finish, cfg.patience, 1e-4,
-                      grad_masks={"body_pose": (mask > 0).float().to(dev)[None, :, None]})
+    p = finish_pose(bm, p, geom, cfg, ev=ev)
     ev.unfreeze()
     with torch.no_grad():
         out, P = ev(p)
