@@ -11,7 +11,7 @@ reads or writes files.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Optional, Sequence
 
 import numpy as np
@@ -123,6 +123,12 @@ class PipelineConfig:
     prefer_near_side: bool = True
     # MotionFill-VAE draws per sample when there is a support; the one least into it is kept (0.05 s each)
     motion_candidates: int = 8
+    # an optimized motion whose body goes deeper than this into the support (GraspMotion-Opt's support
+    # term can lose to the marker fit: a hanging forearm 6.4 cm through a pedestal while the body
+    # turned) is infilled again from fresh draws and re-optimized, up to support_retries times; the
+    # motion least into the support is kept (each retry costs one GraspMotion-Opt run)
+    support_retry_cm: float = 2.0
+    support_retries: int = 2
 
     def __post_init__(self):
         if self.quality == "fast" and self.motion_opt == MotionOptConfig():
@@ -384,10 +390,24 @@ class Pipeline:
                                  obj=world, object_contact=torch.as_tensor(oc[i]), vertex_sets=self.vsets,
                                  fps=self.cfg.fps)
             params, info = opt.run(mi)
-            t_mo = time.perf_counter() - t1
             res = self._finish(world, params, markers_all[i], mc[i], oc[i], contacts_all[i])
+            depth = support_depth(res.vertices, inp.support_box)
+            retries = 0
+            while (self.cfg.motion_source == "vae" and depth * 100 > self.cfg.support_retry_cm
+                   and retries < self.cfg.support_retries):
+                retries += 1
+                m2, c2 = self.infill(starts[i], end.index(slice(i, i + 1)), 1, seed + i + 104729 * retries,
+                                     inp.support_box)
+                p2, info2 = opt.run(replace(mi, markers=m2[0], foot_contact=c2[0]))
+                res2 = self._finish(world, p2, m2[0], mc[i], oc[i], c2[0])
+                d2 = support_depth(res2.vertices, inp.support_box)
+                if d2 < depth:
+                    res, info, depth = res2, info2, d2
+            t_mo = time.perf_counter() - t1
             res.timings = {**{k: v / n for k, v in timings.items()}, "motion_opt": t_mo}
-            res.info = {"motion_opt": info, "grasp": gi}
+            res.info = {"motion_opt": info, "grasp": gi, "support_retries": retries}
+            if inp.support_box is not None:
+                res.quality["support_depth_cm"] = float(depth * 100)
             if "accepted" in gi:
                 res.quality["grasp_accepted"] = float(gi["accepted"][i])
             if "near_side" in gi:  # the stance is on the start's side of the object
@@ -410,6 +430,16 @@ class Pipeline:
             marker_contact=np.asarray(mc, np.float32), object_contact=np.asarray(oc, np.float32),
             body_contact=body_contact.numpy().astype(np.float16),
             foot_contact=foot_contact.detach().cpu().numpy().astype(np.float32), quality=q, timings={})
+
+
+def support_depth(vertices: np.ndarray, support_box: Optional[np.ndarray]) -> float:
+    """Deepest body vertex inside the support's box over all frames, m (0 without a support).
+    vertices (T, V, 3), support_box (2, 3) world AABB."""
+    if support_box is None:
+        return 0.0
+    box = np.asarray(support_box, np.float64)
+    inside = np.minimum(vertices - box[0], box[1] - vertices).min(-1)  # > 0 inside
+    return float(max(inside.max(), 0.0))
 
 
 def quality(v: torch.Tensor, sd: torch.Tensor, vsets: dict, contact_threshold: float) -> dict[str, float]:

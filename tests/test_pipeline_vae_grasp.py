@@ -160,3 +160,60 @@ def test_vae_candidates_on_the_start_side_go_to_grasp_pose_opt_first():
     assert _near_side_markers(m, names, (-2.0, 0.0), (0.0, 0.0)).tolist() == [True, False, False]
     near = np.array([False, True, False, True, False, False, False, False])  # 2 samples x 4 draws
     assert _near_first(near, 2, 4, 2).tolist() == [1, 3, 4, 5]  # sample 1 has none: its first two
+
+
+def test_support_depth_is_the_deepest_vertex_inside_the_box():
+    from saga.pipeline import support_depth
+
+    box = np.array([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]])
+    v = np.array([[[2.0, 2.0, 2.0], [0.5, 0.1, 0.5]], [[0.5, 0.5, 0.97], [-1.0, 0.0, 0.0]]])  # (T=2, V=2, 3)
+    assert support_depth(v, box) == pytest.approx(0.1)
+    assert support_depth(v[:, :1] + 5.0, box) == 0.0 and support_depth(v, None) == 0.0
+
+
+def test_a_motion_in_the_support_is_infilled_and_optimized_again(monkeypatch):
+    """GraspMotion-Opt's support term can lose to the marker fit; the pipeline then re-infills from
+    fresh draws (new seeds), re-optimizes and keeps the motion least into the support."""
+    import saga.pipeline as P
+    from saga.body.model import BodyParams
+    from saga.body.poses import start_pose
+
+    torch.set_num_threads(1)
+    bm = BodyModel()
+    T = 6
+    pipe = Pipeline(bm, config=PipelineConfig(frames=T, motion_source="vae", grasp_source="bootstrap", quality="fast"),
+                    motion_model=object())
+    rest = start_pose(bm, "relaxed")
+    pipe.grasp = lambda inp, n, seed: (rest, np.zeros((1, 143), np.float32), np.zeros((1, 2048), np.float32),
+                                       {"timings": {}, "info": {"accepted": [True]}})
+    seeds = []
+
+    def infill(start, end, n, seed, support_box=None):
+        seeds.append(seed)
+        return torch.full((1, T, 79, 3), float(len(seeds))), torch.zeros(1, T, 4)  # markers carry the draw
+
+    monkeypatch.setattr(pipe, "infill", infill)
+
+    class Opt:  # draw k stands the body at x = [0.0, 0.95, 3.0][k - 1]: deep in the box, partly in it, clear
+        def __init__(self, *a, **k):
+            pass
+
+        def run(self, mi):
+            x = [0.0, 0.95, 3.0][int(mi.markers[0, 0, 0]) - 1]
+            p = BodyParams.from_numpy({k: np.repeat(v, T, 0) for k, v in rest.numpy().items()})
+            return p.replace(transl=p.transl + torch.tensor([x, 0.0, 0.0])), {"draw": int(mi.markers[0, 0, 0])}
+
+    monkeypatch.setattr(P, "GraspMotionOpt", Opt)
+    pts = np.zeros((2048, 3), np.float32)
+    sdf = type("S", (), {"query": staticmethod(lambda q: torch.ones(q.shape[:-1]))})()
+    box = np.array([[-0.5, -0.5, 0.0], [1.0, 0.5, 1.0]], np.float32)  # the rest body at x = 0 is inside it
+    inp = PipelineInputs(object_id="o", points=pts, normals=pts, sdf=sdf, pose=np.eye(4, dtype=np.float32),
+                         height=1.0, support_box=box, start_xy=(0.0, 2.0))
+    (res,) = pipe.run(inp, 1, seed=11)
+    assert len(seeds) == 3 and len(set(seeds)) == 3  # the first draw and two retries, each its own seed
+    assert res.info["support_retries"] == 2 and res.info["motion_opt"]["draw"] == 3  # the one clear of the box
+    assert res.quality["support_depth_cm"] == 0.0
+    pipe.cfg.support_retries = 0
+    seeds.clear()
+    (res,) = pipe.run(inp, 1, seed=11)
+    assert len(seeds) == 1 and res.quality["support_depth_cm"] > 2.0
