@@ -114,8 +114,9 @@ class PipelineConfig:
     vae_oversample: int = 4
     # after GraspPose-Opt, the synthesizer's last stage (saga.grasp.synthesize.finish_pose): the face
     # turns to the object and the free arm hangs, the grasp unchanged. The shipped WholeGrasp-VAE's
-    # training grasps predate that stage: without it its end poses look 33-112 deg away from the object
-    # (out of the egocentric view) with the left upper arm 47-70 deg out (the synthesizer's: 5-15, 1-18)
+    # training grasps predate that stage: without it its end poses looked 22-121 deg away from the object
+    # (out of the egocentric view) with the left upper arm 39-75 deg out (8 built-in sequences; with it
+    # 8-15 and 8-23 deg, the synthesizer's 5-15 and 1-18)
     vae_finish: bool = True
     require_accepted_grasp: bool = True  # a sample whose grasp fails the quality filter fails (not silently kept)
     # stances on the start's side of the object first: the synthesizer draws them, and among accepted

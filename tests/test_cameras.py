@@ -98,6 +98,8 @@ def test_first_person_sits_ahead_of_the_eyes_and_pitches_down():
     np.testing.assert_allclose(cam.cam_to_world[0, :3, 3], [0.0, -ahead, 1.6], atol=1e-12)  # along the face
     axis = cam.cam_to_world[0, :3, 2]
     np.testing.assert_allclose(axis, [0.0, -np.cos(np.radians(30)), -np.sin(np.radians(30))], atol=1e-12)
+    tilted = first_person_camera(pos, fwd, [[0.0, -0.4, 1.0]], preset="aria", pitch_deg=30.0)  # up not orthogonal
+    np.testing.assert_allclose(tilted.world_to_cam, cam.world_to_cam, atol=1e-12)
 
 
 def test_anny_first_person_camera_is_outside_the_head():
