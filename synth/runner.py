@@ -123,6 +123,10 @@ def _worker_init(threads: int):
     import torch
 
     torch.set_num_threads(threads)
+    # with more than one thread some CPU kernels sum in a varying order: the same seed then gave
+    # motions up to 2-3 mm apart (measured on the demo's plate sequence; bit-identical with this flag,
+    # no measurable cost). warn_only: an op without a deterministic kernel warns instead of failing.
+    torch.use_deterministic_algorithms(True, warn_only=True)
 
 
 class _Progress:

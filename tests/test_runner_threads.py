@@ -11,3 +11,19 @@ def test_threads_follow_omp_num_threads(monkeypatch):
     n = os.cpu_count() or 1
     assert _threads_per_worker(1) == n
     assert _threads_per_worker(2 * n) == 1
+
+
+def test_workers_run_torch_deterministically():
+    """With 2 threads some CPU kernels summed in a varying order and the same seed gave motions
+    2-3 mm apart; every sequence worker (and the in-process path) turns deterministic kernels on."""
+    import torch
+
+    from synth.runner import _worker_init
+
+    before = torch.are_deterministic_algorithms_enabled(), torch.get_num_threads()
+    try:
+        _worker_init(1)
+        assert torch.are_deterministic_algorithms_enabled() and torch.get_num_threads() == 1
+    finally:
+        torch.use_deterministic_algorithms(before[0])
+        torch.set_num_threads(before[1])
