@@ -434,13 +434,14 @@ class Pipeline:
 
 
 def support_depth(vertices: np.ndarray, support_box: Optional[np.ndarray]) -> float:
-    """Deepest body vertex inside the support's box over all frames, m (0 without a support).
+    """Deepest body vertex inside the support's box over all frames, m (0 without a support), as
+    `synth eval` measures it (saga.metrics.support_penetration; the box's two corners span it).
     vertices (T, V, 3), support_box (2, 3) world AABB."""
     if support_box is None:
         return 0.0
-    box = np.asarray(support_box, np.float64)
-    inside = np.minimum(vertices - box[0], box[1] - vertices).min(-1)  # > 0 inside
-    return float(max(inside.max(), 0.0))
+    from saga.metrics import support_penetration
+
+    return support_penetration(vertices, np.asarray(support_box, np.float64))["support_depth_cm"] / 100.0
 
 
 def quality(v: torch.Tensor, sd: torch.Tensor, vsets: dict, contact_threshold: float) -> dict[str, float]:

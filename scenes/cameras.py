@@ -105,13 +105,11 @@ def first_person_camera(head_positions: np.ndarray, head_forward: np.ndarray, he
     h = int(height or p["height"])
     fwd = _normalize(np.atleast_2d(np.asarray(head_forward, np.float64)))
     pos = np.atleast_2d(np.asarray(head_positions, np.float64)) + float(p["ahead"] if ahead is None else ahead) * fwd
+    up = np.atleast_2d(np.asarray(head_up, np.float64))
     a = np.radians(float(pitch_deg))
     if a:  # rotate (forward, up) about the head's right axis; up first made orthogonal to forward
-        up = np.atleast_2d(np.asarray(head_up, np.float64))
         up = _normalize(up - (up * fwd).sum(-1, keepdims=True) * fwd)
         fwd, up = fwd * np.cos(a) - up * np.sin(a), up * np.cos(a) + fwd * np.sin(a)
-    else:
-        up = np.atleast_2d(np.asarray(head_up, np.float64))
     E = world_to_cam_from_axes(pos, fwd, up)
     return Camera(name=name or f"first_person_{preset}", width=w, height=h,
                   K=intrinsics(w, h, fov_x_deg or p["fov_x_deg"]), world_to_cam=E, near=p["near"], far=100.0)
