@@ -19,6 +19,8 @@ import torch
 
 from saga.body.model import BodyModel, BodyParams
 from saga.body.poses import facing_yaw, start_pose
+from saga.grasp.optimize import GraspOptConfig
+from saga.grasp.synthesize import SynthConfig
 from saga.motion_opt import GraspMotionOpt, MotionOptConfig, MotionOptInputs
 from saga.objgeom import ObjectGeometry, aabb_sdf
 
@@ -102,8 +104,10 @@ class PipelineConfig:
     grasp_source: str = "vae"  # "vae" or "bootstrap"
     motion_source: str = "vae"  # "vae" or "linear"
     start_pose: str = "relaxed"
-    quality: str = "default"  # "default": the paper's step counts; "fast": reduced (tests, previews)
-    motion_opt: MotionOptConfig = field(default_factory=MotionOptConfig)
+    motion_opt: MotionOptConfig = field(default_factory=MotionOptConfig)  # GraspMotion-Opt
+    grasp_opt: GraspOptConfig = field(default_factory=GraspOptConfig)  # GraspPose-Opt (grasp_source "vae")
+    # the bootstrap synthesizer (grasp_source "bootstrap"); it runs on the body model's device
+    grasp_synth: SynthConfig = field(default_factory=SynthConfig)
     contact_threshold: float = 0.01  # body vertex within 1 cm of the object surface counts as contact
     # candidates (VAE samples or bootstrap syntheses) per sample, optimized in one batch; the
     # accepted one with the least interpenetration is kept (a bootstrap batch of 6 takes ~10 s)
@@ -130,13 +134,18 @@ class PipelineConfig:
     # motion least into the support is kept (each retry costs one GraspMotion-Opt run)
     support_retry_cm: float = 2.0
     support_retries: int = 2
+    # seeds of the extra MotionFill-VAE draws: draw j of sample i uses seed + i + infill_seed_stride * j,
+    # support retry r seed + i + retry_seed_stride * r (primes, so no two draws of a batch share a seed)
+    infill_seed_stride: int = 7919
+    retry_seed_stride: int = 104729
 
-    def __post_init__(self):
-        if self.quality == "fast" and self.motion_opt == MotionOptConfig():
-            self.motion_opt = MotionOptConfig.fast()
-        if self.quality == "fast":
-            self.grasp_candidates = 1
-            self.require_accepted_grasp = False  # previews and tests keep what they get
+    @classmethod
+    def fast(cls, **overrides) -> "PipelineConfig":
+        """Reduced optimizer steps and one grasp candidate, kept even when the quality filter rejects
+        it (tests and previews); `overrides` set any other field."""
+        return cls(**{"motion_opt": MotionOptConfig.fast(), "grasp_opt": GraspOptConfig(steps=(60, 80, 100)),
+                      "grasp_synth": SynthConfig(ik_steps=50, close_steps=40), "grasp_candidates": 1,
+                      "require_accepted_grasp": False, **overrides})
 
 
 @dataclass
@@ -209,7 +218,7 @@ class Pipeline:
         t0 = time.perf_counter()
         if self.cfg.grasp_source == "vae":
             from saga.grasp.labels import grasp_labels
-            from saga.grasp.optimize import GraspOptConfig, grasp_pose_opt
+            from saga.grasp.optimize import grasp_pose_opt
             from saga.grasp.vae import sample_grasps
 
             # rejection sampling as the bootstrap branch: c VAE samples per sample, all optimized
@@ -232,11 +241,10 @@ class Pipeline:
             markers = torch.as_tensor(s["markers"], dtype=torch.float32) + ctr_t
             mc = torch.as_tensor(s["marker_contact"], dtype=torch.float32)
             oc = torch.as_tensor(s["object_contact"], dtype=torch.float32)
-            cfg = GraspOptConfig(steps=(60, 80, 100)) if self.cfg.quality == "fast" else GraspOptConfig()
             t1 = time.perf_counter()
             geom = inp.geometry(m, self.bm.device)
             params, info = grasp_pose_opt(self.bm, geom, markers.to(self.bm.device), mc.to(self.bm.device),
-                                          oc.to(self.bm.device), None, cfg)
+                                          oc.to(self.bm.device), None, self.cfg.grasp_opt)
             if self.cfg.vae_finish:
                 from saga.grasp.synthesize import finish_pose
 
@@ -252,12 +260,11 @@ class Pipeline:
                     {"timings": t, "info": gi})
         if self.cfg.grasp_source == "bootstrap":
             from saga.grasp.labels import grasp_labels
-            from saga.grasp.synthesize import SynthConfig, synthesize_batch
+            from saga.grasp.synthesize import synthesize_batch
 
             if inp.grasp_object is None or inp.phenotypes is None:
                 raise ValueError("grasp_source='bootstrap' needs PipelineInputs.grasp_object and .phenotypes")
-            cfg = SynthConfig(ik_steps=50, close_steps=40) if self.cfg.quality == "fast" else SynthConfig()
-            cfg.device = str(self.bm.device)
+            cfg = replace(self.cfg.grasp_synth, device=str(self.bm.device))
             # rejection sampling: c candidates per sample in one batch, keep an accepted one
             c = max(1, self.cfg.grasp_candidates)
             m = n * c
@@ -336,7 +343,8 @@ class Pipeline:
             from saga.motion.motionfill import infill_world
 
             k = self.cfg.motion_candidates if support_box is not None and n == 1 else 1
-            outs = [infill_world(self.motion_model, self.bm, start, end, m0, mT, T=T, seed=seed + 7919 * j)
+            stride = self.cfg.infill_seed_stride
+            outs = [infill_world(self.motion_model, self.bm, start, end, m0, mT, T=T, seed=seed + stride * j)
                     for j in range(k)]
             if k > 1:
                 cost = [motion_cost(o["markers"][0], support_box) for o in outs]
@@ -386,8 +394,8 @@ class Pipeline:
             while (self.cfg.motion_source == "vae" and depth * 100 > self.cfg.support_retry_cm
                    and retries < self.cfg.support_retries):
                 retries += 1
-                m2, c2 = self.infill(starts[i], end.index(slice(i, i + 1)), 1, seed + i + 104729 * retries,
-                                     inp.support_box)
+                m2, c2 = self.infill(starts[i], end.index(slice(i, i + 1)), 1,
+                                     seed + i + self.cfg.retry_seed_stride * retries, inp.support_box)
                 p2, info2 = opt.run(replace(mi, markers=m2[0], foot_contact=c2[0]))
                 res2 = self._finish(world, p2, m2[0], mc[i], oc[i], c2[0])
                 d2 = support_depth(res2.vertices, inp.support_box)

@@ -143,7 +143,8 @@ def look_for(meta: dict, style: Optional[str] = None) -> dict:
 
 def recorded_style(seq_dir) -> str:
     """The style a sequence folder records: its appearance.json (written by each render), else its run's
-    config.json (`synth generate --appearance`), else DEFAULT_APPEARANCE."""
+    config.json ([appearance] style of `synth generate`; a plain string in an older one's), else
+    DEFAULT_APPEARANCE."""
     seq_dir = Path(seq_dir)
     for path, keys in ((seq_dir / "appearance.json", ("style",)),
                        (seq_dir.parent.parent / "config.json", ("resolved", "appearance"))):
@@ -151,7 +152,7 @@ def recorded_style(seq_dir) -> str:
             d = json.loads(path.read_text())
             for k in keys:
                 d = d[k]
-            return check_style(str(d))
+            return check_style(str(d["style"] if isinstance(d, dict) else d))
         except (OSError, ValueError, KeyError, TypeError):
             continue
     return DEFAULT_APPEARANCE

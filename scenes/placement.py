@@ -12,10 +12,11 @@ numpy Generator, in this order:
 - bearing b ~ U(-60, 60) deg: angle between the body's facing direction and the
   direction to the object, counter-clockwise about +z positive.
 The body starts at `start_xy` facing `facing` (default: origin, -y, Anny's rest frame).
+The ranges and the support are a PlacementConfig.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Optional, Sequence
 
 import numpy as np
@@ -42,6 +43,31 @@ def sample_phenotype(rng: np.random.Generator) -> np.ndarray:
     lo = np.array([PHENOTYPE_RANGES[k][0] for k in PHENOTYPE_NAMES])
     hi = np.array([PHENOTYPE_RANGES[k][1] for k in PHENOTYPE_NAMES])
     return rng.uniform(lo, hi).astype(np.float32)
+
+
+@dataclass
+class PlacementConfig:
+    """How sample_placement draws: the paper's ranges by default."""
+    height_range: tuple[float, float] = (0.5, 1.7)  # m, object centre above the ground
+    distance_range: tuple[float, float] = (0.05, 1.1)  # m, horizontal start position -> object centre
+    max_bearing_deg: float = 60.0  # the object's direction within this angle of the facing direction
+    support: Optional[str] = "pedestal"  # what the object stands on: "pedestal", "table" or none (it floats)
+    support_gap: float = 0.002  # m between the object's lowest point and the support's top
+    body_radius: float = 0.25  # m: a support footprint closer than this to the start is `support_near_start`
+    clear_margin: float = 0.02  # m the start body keeps from the object's and the support's boxes
+    max_draws: int = 50  # placements drawn until one keeps the start body clear
+
+    def __post_init__(self):
+        if self.support == "none":  # how a TOML file says None
+            self.support = None
+        if self.support not in (None, "pedestal", "table"):
+            raise ValueError(f"placement support {self.support!r}: expected 'pedestal', 'table' or none")
+        for name in ("height_range", "distance_range"):
+            lo, hi = getattr(self, name)
+            if not 0 <= lo <= hi:
+                raise ValueError(f"placement {name} ({lo}, {hi}): expected 0 <= low <= high")
+        if self.max_draws < 1:
+            raise ValueError(f"placement max_draws {self.max_draws}: must be >= 1")
 
 
 @dataclass
@@ -121,29 +147,24 @@ def sample_placement(
     obj,
     start_xy: Sequence[float] = (0.0, 0.0),
     facing: Sequence[float] = (0.0, -1.0),
-    height_range: tuple[float, float] = (0.5, 1.7),
-    distance_range: tuple[float, float] = (0.05, 1.1),
-    max_bearing_deg: float = 60.0,
-    support: Optional[str] = "pedestal",
-    support_gap: float = 0.002,
-    body_radius: float = 0.25,
     keep_clear: Optional[np.ndarray] = None,
-    clear_margin: float = 0.02,
-    max_draws: int = 50,
+    config: Optional[PlacementConfig] = None,
+    **overrides,
 ) -> Placement:
     """Draw one object placement as in the paper (see module docstring).
 
-    obj: a SceneObject (uses .vertices (V, 3) and .height_offset). support: "pedestal",
-    "table" or None; its top sits support_gap below the object's lowest point.
+    obj: a SceneObject (uses .vertices (V, 3) and .height_offset). config: the ranges and the support
+    (default PlacementConfig()); overrides: PlacementConfig fields replacing config's (e.g.
+    support=None). The support's top sits support_gap below the object's lowest point.
     keep_clear: (P, 3) world points (the start body) that must lie outside the object's and the
     support's boxes grown by clear_margin; placements are redrawn (same generator, so
     deterministic) up to max_draws times, and the draws that needed none are unchanged.
     """
-    for draw in range(1, max_draws + 1):
-        p = _draw_placement(rng, obj, start_xy, facing, height_range, distance_range, max_bearing_deg,
-                            support, support_gap, body_radius)
+    cfg = replace(config or PlacementConfig(), **overrides)
+    for draw in range(1, cfg.max_draws + 1):
+        p = _draw_placement(rng, obj, start_xy, facing, cfg)
         p.draws = draw
-        if keep_clear is None or not _blocks(p, obj, np.asarray(keep_clear, np.float64), clear_margin):
+        if keep_clear is None or not _blocks(p, obj, np.asarray(keep_clear, np.float64), cfg.clear_margin):
             return p
     p.start_clear = False
     return p
@@ -161,12 +182,23 @@ def _blocks(p: Placement, obj, points: np.ndarray, margin: float) -> bool:
     return False
 
 
-def _draw_placement(rng, obj, start_xy, facing, height_range, distance_range, max_bearing_deg,
-                    support, support_gap, body_radius) -> Placement:
-    height = float(rng.uniform(*height_range))
+def object_support(obj, transform: np.ndarray, kind: str = "pedestal", gap: float = 0.002) -> Support:
+    """The support of `obj` (a SceneObject) placed by `transform` (4, 4) canonical -> world: its top
+    `gap` m below the object's lowest point, covering its footprint. Flat objects (plates, lids) stand
+    on a narrower one so their rim overhangs and can be pinched from below, as one picks a plate up
+    from a table edge."""
+    T = np.asarray(transform, np.float64)
+    world_xy = np.asarray(obj.vertices, dtype=np.float64)[:, :2] @ T[:2, :2].T + T[:2, 3]
+    flat = float(np.ptp(np.asarray(obj.vertices)[:, 2])) < FLAT_HEIGHT
+    margin = -0.25 * float(np.ptp(world_xy, axis=0).min()) if flat else 0.02
+    return make_support(world_xy, float(T[2, 3]) - obj.height_offset - gap, kind=kind, margin=margin)
+
+
+def _draw_placement(rng, obj, start_xy, facing, cfg: PlacementConfig) -> Placement:
+    height = float(rng.uniform(*cfg.height_range))
     yaw = float(rng.uniform(0.0, 2 * np.pi))
-    distance = float(rng.uniform(*distance_range))
-    bearing = float(np.radians(rng.uniform(-max_bearing_deg, max_bearing_deg)))
+    distance = float(rng.uniform(*cfg.distance_range))
+    bearing = float(np.radians(rng.uniform(-cfg.max_bearing_deg, cfg.max_bearing_deg)))
     f = np.asarray(facing, dtype=np.float64)[:2]
     f = f / np.linalg.norm(f)
     direction = yaw_matrix(bearing)[:2, :2] @ f
@@ -177,16 +209,11 @@ def _draw_placement(rng, obj, start_xy, facing, height_range, distance_range, ma
     T[:3, 3] = position
     sup = None
     near = False
-    if support is not None:
-        world_xy = np.asarray(obj.vertices, dtype=np.float64)[:, :2] @ T[:2, :2].T + position[:2]
-        # flat objects (plates, lids) stand on a narrower pedestal so their rim overhangs and can be
-        # pinched from below, as one picks a plate up from a table edge
-        flat = float(np.ptp(np.asarray(obj.vertices)[:, 2])) < FLAT_HEIGHT
-        margin = -0.25 * float(np.ptp(world_xy, axis=0).min()) if flat else 0.02
-        sup = make_support(world_xy, height - obj.height_offset - support_gap, kind=support, margin=margin)
+    if cfg.support is not None:
+        sup = object_support(obj, T, cfg.support, cfg.support_gap)
         lo = sup.mesh.bounds[0, :2] + sup.transform[:2, 3]
         hi = sup.mesh.bounds[1, :2] + sup.transform[:2, 3]
         gap = np.maximum(np.maximum(lo - start, start - hi), 0.0)  # distance from start to the footprint box
-        near = bool(np.linalg.norm(gap) < body_radius)
+        near = bool(np.linalg.norm(gap) < cfg.body_radius)
     return Placement(transform=T, height=height, yaw=yaw, distance=distance, bearing=bearing,
                      position=position, support=sup, support_near_start=near)

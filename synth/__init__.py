@@ -6,7 +6,7 @@ The Python API (docs/api.md) is in synth.api; its names are also importable from
 __version__ = "0.1.0"
 
 _API = ("generate_sequence", "Sequence", "render_sequence", "export_usd", "place_object", "load_object",
-        "TorchGraspDataset", "GraspDataset", "collate", "GenerateConfig")
+        "TorchGraspDataset", "GraspDataset", "collate", "GenerateConfig", "preset")
 
 
 def __getattr__(name):

@@ -19,15 +19,12 @@ from typing import Optional, Sequence as _Seq, Union
 
 import numpy as np
 
-from synth.config import GenerateConfig, parse_resolution
+from synth.config import GenerateConfig, parse_resolution, preset
 from synth.dataset import GraspDataset, TorchGraspDataset, collate
 from synth.sequence_io import Sequence
 
 __all__ = ["generate_sequence", "Sequence", "render_sequence", "export_usd", "place_object", "load_object",
-           "GenerateConfig", "GraspDataset", "TorchGraspDataset", "collate"]
-
-_CHOICES = {"quality": ("default", "fast"), "grasp_source": ("auto", "vae", "bootstrap"),
-            "motion_source": ("auto", "vae", "linear"), "usd": ("skel", "points", "none")}
+           "GenerateConfig", "preset", "GraspDataset", "TorchGraspDataset", "collate"]
 
 
 # --------------------------------------------------------------------------- objects and placements
@@ -77,7 +74,7 @@ def place_object(obj, position, yaw_deg: float = 0.0, support: Optional[str] = "
     """A scenes.placement.Placement with the object's centre at `position` (x, y, z world, metres,
     z up; the body starts at start_xy facing `facing`, by default the origin facing -y), turned by
     yaw_deg about +z, standing on a support ("pedestal", "table" or None) as sample_placement builds it."""
-    from scenes.placement import FLAT_HEIGHT, Placement, make_support, yaw_matrix
+    from scenes.placement import Placement, object_support, yaw_matrix
 
     obj = load_object(obj)
     pos = np.asarray(position, np.float64).reshape(3)
@@ -88,39 +85,26 @@ def place_object(obj, position, yaw_deg: float = 0.0, support: Optional[str] = "
     d = pos[:2] - np.asarray(start_xy, np.float64)
     f = np.asarray(facing, np.float64)[:2] / np.linalg.norm(facing)
     bearing = float(np.arctan2(f[0] * d[1] - f[1] * d[0], f @ d))
-    sup = None
-    if support is not None:
-        world_xy = np.asarray(obj.vertices, np.float64)[:, :2] @ T[:2, :2].T + pos[:2]
-        flat = float(np.ptp(np.asarray(obj.vertices)[:, 2])) < FLAT_HEIGHT
-        margin = -0.25 * float(np.ptp(world_xy, axis=0).min()) if flat else 0.02
-        sup = make_support(world_xy, float(pos[2]) - obj.height_offset - 0.002, kind=support, margin=margin)
+    sup = None if support is None else object_support(obj, T, support)
     return Placement(transform=T, height=float(pos[2]), yaw=yaw, distance=float(np.linalg.norm(d)), bearing=bearing,
                      position=pos, support=sup)
 
 
 # --------------------------------------------------------------------------- generation
 def _config(config, seed: Optional[int]) -> GenerateConfig:
+    from synth.config_io import from_dict
+
     if config is None:
-        cfg = GenerateConfig()
+        cfg = preset()
     elif isinstance(config, GenerateConfig):
         cfg = config
     elif isinstance(config, dict):
-        known = {f.name for f in dataclasses.fields(GenerateConfig)}
-        unknown = sorted(set(config) - known)
-        if unknown:
-            raise ValueError(f"config: unknown options {unknown} (GenerateConfig has {sorted(known)})")
-        cfg = GenerateConfig(**config)
+        cfg = from_dict(config, "config")
     else:
-        raise TypeError(f"config: expected a synth.config.GenerateConfig or a dict of its fields, "
-                        f"got {type(config).__name__}")
+        raise TypeError(f"config: expected a synth.config.GenerateConfig or a dict of its keys "
+                        f"(docs/config.md), got {type(config).__name__}")
     if seed is not None:
         cfg = dataclasses.replace(cfg, seed=int(seed))
-    for k, allowed in _CHOICES.items():
-        if getattr(cfg, k) not in allowed:
-            raise ValueError(f"config: {k}={getattr(cfg, k)!r} is not one of {', '.join(allowed)}")
-    if cfg.frames < 2:
-        raise ValueError(f"config: frames={cfg.frames}: need at least 2")
-    parse_resolution(cfg.resolution)
     return cfg
 
 
@@ -147,10 +131,10 @@ def generate_sequence(object, placement=None, seed: Optional[int] = None,
     placement: None draws one from the seed as `synth generate` does; or a scenes.placement.Placement
         (place_object builds one; a Sequence's .placement reuses its placement).
     seed: `synth generate --seed` (None: config's seed, 0 by default).
-    config: a synth.config.GenerateConfig or a dict of its fields: quality ("default" | "fast"),
-        grasp_source ("auto" | "vae" | "bootstrap"), motion_source ("auto" | "vae" | "linear"),
-        device, frames, fps, samples_per_placement, resolution (recorded for rendering). The run-folder
-        options (out, workers, usd, render, ...) are not used.
+    config: a synth.config.GenerateConfig (synth.config.preset builds one) or a dict of its keys as
+        a TOML file holds them (docs/config.md), e.g. {"preset": "fast", "frames": 16,
+        "placement": {"support": "table"}}. The run-folder keys (out, workers, usd, [render], ...)
+        are not used; [render] resolution and [cameras] are recorded for rendering.
     index: the sequence index of `synth generate` (seq_<index>; with samples_per_placement K its group
         is index // K, computed as one batch as the command does).
 
@@ -202,7 +186,7 @@ def render_sequence(seq_or_dir, out_dir=None, *, cameras: _Seq[str] = ("first", 
     seq_or_dir: a Sequence or a sequence folder. out_dir: where to write (default: the sequence's
     own folder); a Sequence is saved there first (motion.npz, meta.json) unless it is that folder,
     so out_dir becomes a sequence folder as `synth generate` writes it.
-    resolution: (W, H) or "WxH" (default: the one in its meta.json, from GenerateConfig.resolution).
+    resolution: (W, H) or "WxH" (default: the one in its meta.json, from the config's [render] resolution).
     spp: samples per pixel (default render.sequence.DEFAULT_SPP). frames: a subset of frame indices
     (default all). seed: the render seed (default the sequence's seed, as `synth generate`).
     appearance: "varied" or "studio" (scenes.appearance; default scenes.appearance.DEFAULT_APPEARANCE).

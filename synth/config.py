@@ -1,17 +1,33 @@
-"""`synth generate` configuration: CLI flags, TOML files, resolved config.json, resume checks."""
+"""`synth generate`'s configuration tree, its presets, and the checks of its command-line values.
+
+    GenerateConfig                 the run: objects, count, seed, frames, sources, output (top level)
+      .placement  PlacementConfig  how objects are placed (scenes.placement)
+      .pipeline   PipelineConfig   grasp and motion stages (saga.pipeline), nesting the optimizers:
+                  .motion_opt      GraspMotion-Opt (saga.motion_opt.MotionOptConfig)
+                  .grasp_opt       GraspPose-Opt (saga.grasp.optimize.GraspOptConfig)
+                  .grasp_synth     the bootstrap grasp synthesizer (saga.grasp.synthesize.SynthConfig)
+      .cameras    CameraConfig     the rendered cameras and the egocentric mount
+      .appearance AppearanceConfig the renders' look (scenes.appearance)
+      .render     RenderConfig     rendering (render.sequence)
+
+A preset names a whole tree (`preset(name)`); a TOML file, the Python API's dict and the command
+line change single keys of it (synth.config_io). The tree is written to OUT/config.json; a resumed
+run compares every key but the orchestration ones and refuses to continue when one differs.
+"""
 from __future__ import annotations
 
 import dataclasses
 import os
-import sys
-from dataclasses import asdict, dataclass, field
-from pathlib import Path
-from typing import Any, Optional
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Optional
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
+from render.sequence import DEFAULT_DENOISE, DEFAULT_RESOLUTION, DEFAULT_SPP
+from scenes.appearance import DEFAULT_APPEARANCE, check_style
+from synth.sequence_io import FIRST_PERSON_PITCH_DEG, FIRST_PERSON_PRESET, GROUND_SIZE_M, THIRD_PERSON_SEED_OFFSET
+
+if TYPE_CHECKING:  # torch and trimesh load with the first GenerateConfig(), not with `import synth.config`
+    from saga.pipeline import PipelineConfig
+    from scenes.placement import PlacementConfig
 
 
 def cpu_cores() -> int:
@@ -42,69 +58,157 @@ def check_device(device: str) -> str:
     return device
 
 
+BODY_CLEARANCE = 0.25  # m, body radius: the paper's 5 cm minimum is a gap from the body's surface
+# m, start position -> object centre. The paper's "5 cm - 1.1 m from the start point": its upper bound
+# as written, its lower one from the body's surface (from the centre, an object 5 cm away would stand
+# inside the body). The radius is not added to the upper bound: at 1.35 m the farthest placements
+# need 1.7-2.4 m of hand travel in 2 s, over 5 cm per frame.
+PLACEMENT_DISTANCE = (BODY_CLEARANCE + 0.05, 1.1)
+CAMERAS = ("first", "third")
+
+
+def _placement() -> "PlacementConfig":
+    from scenes.placement import PlacementConfig
+
+    return PlacementConfig(distance_range=PLACEMENT_DISTANCE)
+
+
+def _pipeline() -> "PipelineConfig":
+    from saga.pipeline import PipelineConfig
+
+    return PipelineConfig()
+
+
+@dataclass
+class CameraConfig:
+    """The cameras of every sequence; the mount is recorded in meta.json for later renders and USD."""
+    names: list[str] = field(default_factory=lambda: list(CAMERAS))  # rendered: first (egocentric), third
+    first_person_preset: str = FIRST_PERSON_PRESET  # scenes.cameras.FIRST_PERSON_PRESETS: aria or hololens2
+    first_person_pitch_deg: float = FIRST_PERSON_PITCH_DEG  # egocentric axis below the head's gaze direction
+    # studio look: the third-person viewpoint's generator is seeded by the sequence seed + this (the
+    # varied look draws its viewpoint from the appearance seed)
+    third_person_seed_offset: int = THIRD_PERSON_SEED_OFFSET
+
+    def __post_init__(self):
+        from scenes.cameras import FIRST_PERSON_PRESETS
+
+        bad = [c for c in self.names if c not in CAMERAS]
+        if bad or not self.names:
+            raise ValueError(f"cameras names {self.names}: expected some of {', '.join(CAMERAS)}")
+        if self.first_person_preset not in FIRST_PERSON_PRESETS:
+            raise ValueError(f"cameras first_person_preset {self.first_person_preset!r}: expected one of "
+                             f"{', '.join(sorted(FIRST_PERSON_PRESETS))}")
+
+
+@dataclass
+class AppearanceConfig:
+    """How the renders look, never what they show (docs/appearance.md)."""
+    style: str = DEFAULT_APPEARANCE  # varied (domain-randomized, for training data) or studio (neutral grey)
+    ground_size_m: float = GROUND_SIZE_M  # side of the studio ground square (the varied look has its own)
+
+    def __post_init__(self):
+        check_style(self.style)
+        if self.ground_size_m <= 0:
+            raise ValueError(f"appearance ground_size_m {self.ground_size_m}: must be positive")
+
+
+@dataclass
+class RenderConfig:
+    """Mitsuba renders of every sequence (render.sequence)."""
+    enabled: bool = True  # render each sequence as it is written
+    resolution: tuple[int, int] = DEFAULT_RESOLUTION  # width, height in pixels
+    spp: int = DEFAULT_SPP  # samples per pixel
+    denoise: bool = DEFAULT_DENOISE  # Open Image Denoise on the RGB frames (labels are never denoised)
+
+    def __post_init__(self):
+        w, h = self.resolution
+        if w <= 0 or h <= 0:
+            raise ValueError(f"render resolution {w}x{h}: sizes must be positive")
+        if self.spp < 1:
+            raise ValueError(f"render spp {self.spp}: must be >= 1")
+
+
+CHOICES = {"grasp_source": ("auto", "vae", "bootstrap"), "motion_source": ("auto", "vae", "linear"),
+           "usd": ("skel", "points", "none"), "executor": ("local", "ray"), "log_format": ("text", "json")}
+
+
 @dataclass
 class GenerateConfig:
-    objects: str = "builtin"
-    count: int = 50
-    out: str = "runs/out"
-    seed: int = 0
-    samples_per_placement: int = 1
-    frames: int = 61
+    """Everything `synth generate` does. Build one with preset(name, ...) or synth.config_io; the
+    `preset` field records which preset the tree started from."""
+    preset: str = "default"  # the named tree the other keys change: default (the paper's steps) or fast
+    objects: str = "builtin"  # object folder (HO3D, YCB or flat layout), a mesh file, builtin or builtin:ID,...
+    count: int = 50  # number of sequences
+    seed: int = 0  # global seed: sequence i's draws derive from (seed, i // samples_per_placement)
+    samples_per_placement: int = 1  # K sequences share one object, placement and start pose
+    frames: int = 61  # frames per sequence (61 = 2 s at 30 fps)
     fps: float = 30.0
-    device: str = "cpu"
-    quality: str = "default"  # "default" (the paper's step counts) or "fast" (reduced, for tests/previews)
-    grasp_source: str = "auto"  # "vae", "bootstrap" or "auto" (vae when shipped weights exist)
-    motion_source: str = "auto"  # "vae", "linear" or "auto"
-    usd: str = "skel"  # "skel", "points" or "none"
-    render: bool = True
-    cameras: str = "first,third"
-    resolution: str = "640x480"
-    spp: int = 2
-    denoise: bool = True  # OIDN on the RGB frames (labels are never denoised)
-    appearance: str = "varied"  # the renders' look: "varied" (training data) or "studio" (scenes/appearance.py)
-    # orchestration (not part of the result: may change on resume)
+    device: str = "cpu"  # torch device of the optimizers: cpu or cuda[:N]
+    grasp_source: str = "auto"  # vae (WholeGrasp-VAE + GraspPose-Opt), bootstrap, or auto (its weights record says)
+    motion_source: str = "auto"  # vae (MotionFill-VAE), linear, or auto (vae when its weights are shipped)
+    placement_attempts: int = 3  # placements drawn for a group before its samples are recorded as failed
+    usd: str = "skel"  # USD export of each sequence: skel (UsdSkel rig), points (point cache) or none
+    placement: PlacementConfig = field(default_factory=_placement)
+    pipeline: PipelineConfig = field(default_factory=_pipeline)
+    cameras: CameraConfig = field(default_factory=CameraConfig)
+    appearance: AppearanceConfig = field(default_factory=AppearanceConfig)
+    render: RenderConfig = field(default_factory=RenderConfig)
+    # orchestration: how the run is carried out, not what it makes (a resumed run may change these)
+    out: str = "runs/out"  # run directory
     workers: int = field(default_factory=cpu_cores)  # local worker processes: one per available core
-    shard: Optional[str] = None  # "I/N"
-    executor: str = "local"  # "local" or "ray"
-    ray_address: Optional[str] = None
-    retries: int = 0
-    resume: bool = False
-    only: list[str] = field(default_factory=list)
-    log_format: str = "text"  # "text" or "json"
+    shard: Optional[str] = None  # I/N: this machine's share of a job array (whole placement groups)
+    executor: str = "local"  # local processes or ray
+    ray_address: Optional[str] = None  # the Ray cluster to join (default: a local one)
+    retries: int = 0  # retries per failed sequence
+    resume: bool = False  # skip finished sequences, redo partial ones
+    only: list[str] = field(default_factory=list)  # regenerate only these sequence ids
+    log_format: str = "text"  # text (a progress bar) or json (one event per line)
     fail_on: list[str] = field(default_factory=list)  # testing hook: sequence ids forced to fail
 
-    def result_fields(self) -> dict[str, Any]:
-        """The fields that determine the generated data (checked on resume)."""
-        d = asdict(self)
-        for k in ORCHESTRATION_FIELDS:
-            d.pop(k, None)
-        return d
+    def __post_init__(self):
+        if self.preset not in PRESETS:
+            raise ValueError(f"preset {self.preset!r}: expected one of {', '.join(PRESETS)}")
+        for k, allowed in CHOICES.items():
+            if getattr(self, k) not in allowed:
+                raise ValueError(f"{k} {getattr(self, k)!r}: expected one of {', '.join(allowed)}")
+        for k, low in (("count", 1), ("frames", 2), ("samples_per_placement", 1), ("workers", 1),
+                       ("placement_attempts", 1), ("retries", 0)):
+            if getattr(self, k) < low:
+                raise ValueError(f"{k} {getattr(self, k)}: must be >= {low}")
+        if self.fps <= 0:
+            raise ValueError(f"fps {self.fps}: must be positive")
+        parse_shard(self.shard)
 
 
-ORCHESTRATION_FIELDS = ("workers", "shard", "executor", "ray_address", "retries", "resume", "only", "log_format",
-                        "out", "fail_on", "render", "usd", "cameras", "resolution", "spp", "denoise", "count",
-                        "appearance")
+# GenerateConfig keys that say how a run is carried out, not what it makes: a resumed run may change them
+ORCHESTRATION_FIELDS = ("count", "out", "workers", "shard", "executor", "ray_address", "retries", "resume", "only",
+                        "log_format", "fail_on")
+# PipelineConfig keys the run sets for each placement group: not part of the tree
+PIPELINE_RUN_KEYS = {"frames": "the top-level frames", "fps": "the top-level fps",
+                     "grasp_source": "the top-level grasp_source", "motion_source": "the top-level motion_source",
+                     "start_pose": "drawn per placement group", "grasp_temperature": "the WholeGrasp-VAE weights record",
+                     "grasp_synth.device": "the top-level device"}
 
 
-def load_toml(path: str | Path) -> dict[str, Any]:
-    p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"config file {p}: not found")
-    try:
-        data = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise ValueError(f"config file {p}: not valid TOML ({e})") from e
-    data = data.get("generate", data)
-    known = {f.name for f in dataclasses.fields(GenerateConfig)}
-    unknown = set(data) - known
-    if unknown:
-        raise ValueError(f"config file {p}: unknown keys {sorted(unknown)}")
-    return data
+def _fast(cfg: GenerateConfig) -> GenerateConfig:
+    from saga.pipeline import PipelineConfig
+
+    return dataclasses.replace(cfg, pipeline=PipelineConfig.fast())
 
 
-def config_diff(old: dict, new: dict) -> list[str]:
-    keys = sorted(set(old) | set(new))
-    return [f"{k}: {old.get(k)!r} -> {new.get(k)!r}" for k in keys if old.get(k) != new.get(k)]
+# name -> what it changes in the default tree
+PRESETS = {
+    "default": lambda cfg: cfg,  # the paper's optimizer step counts, the grasp quality filter enforced
+    "fast": _fast,  # reduced optimizer steps, one grasp candidate kept whatever the filter says (tests, previews)
+}
+
+
+def preset(name: str = "default", **overrides) -> GenerateConfig:
+    """The tree of preset `name` (PRESETS); overrides: top-level GenerateConfig fields (a section as
+    a whole, e.g. render=RenderConfig(spp=16); synth.config_io.apply changes single keys)."""
+    if name not in PRESETS:
+        raise ValueError(f"preset {name!r}: expected one of {', '.join(PRESETS)}")
+    return dataclasses.replace(PRESETS[name](GenerateConfig()), preset=name, **overrides)
 
 
 def parse_shard(s: Optional[str]) -> tuple[int, int]:

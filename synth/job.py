@@ -4,6 +4,7 @@ Objects, models and the body are loaded once per process and cached.
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 import time
 import traceback
@@ -13,17 +14,8 @@ from typing import Optional
 
 import numpy as np
 
-from synth.config import GenerateConfig, parse_resolution
+from synth.config import GenerateConfig
 from synth.runner import commit_sequence, sequence_id
-
-
-BODY_CLEARANCE = 0.25  # m, body radius: the paper's 5 cm minimum is a gap from the body's surface
-# m, start position -> object centre. The paper's "5 cm - 1.1 m from the start point": its upper bound
-# as written, its lower one from the body's surface (from the centre, an object 5 cm away would stand
-# inside the body). The radius is not added to the upper bound: at 1.35 m the farthest placements
-# need 1.7-2.4 m of hand travel in 2 s, over 5 cm per frame.
-PLACEMENT_DISTANCE = (BODY_CLEARANCE + 0.05, 1.1)
-PLACEMENT_ATTEMPTS = 3  # placements drawn for a group before its samples are recorded as failed
 
 
 @functools.lru_cache(maxsize=4)
@@ -122,13 +114,12 @@ def _start_points(bm, pose_name: str, phen: np.ndarray, stride: int = 4) -> np.n
 
 
 def pipeline_config(cfg: GenerateConfig, start_pose: str, sources: dict):
-    """The saga.pipeline.PipelineConfig of a `synth generate` config, for one start pose and the
-    resolved model sources ({"grasp": ..., "motion": ...})."""
-    from saga.pipeline import PipelineConfig
-
-    return PipelineConfig(frames=cfg.frames, fps=cfg.fps, grasp_source=sources["grasp"],
-                          motion_source=sources["motion"], start_pose=start_pose, quality=cfg.quality,
-                          grasp_temperature=_grasp_temperature() if sources["grasp"] == "vae" else 1.0)
+    """cfg.pipeline (a saga.pipeline.PipelineConfig) with the keys the run sets
+    (synth.config.PIPELINE_RUN_KEYS) for one start pose and the resolved model sources
+    ({"grasp": ..., "motion": ...})."""
+    return dataclasses.replace(
+        cfg.pipeline, frames=cfg.frames, fps=cfg.fps, grasp_source=sources["grasp"], motion_source=sources["motion"],
+        start_pose=start_pose, grasp_temperature=_grasp_temperature() if sources["grasp"] == "vae" else 1.0)
 
 
 def compute_sequences(cfg: GenerateConfig, group: int, objs: list, indices: Optional[list[int]] = None,
@@ -174,9 +165,9 @@ def compute_sequences(cfg: GenerateConfig, group: int, objs: list, indices: Opti
     seed = sample_seed(cfg.seed, group, 0)
     given = placement
 
-    for attempt in range(PLACEMENT_ATTEMPTS if given is None else 1):
+    for attempt in range(cfg.placement_attempts if given is None else 1):
         if given is None:
-            placement = sample_placement(rng, obj, distance_range=PLACEMENT_DISTANCE, keep_clear=start_points)
+            placement = sample_placement(rng, obj, keep_clear=start_points, config=cfg.placement)
         box = None
         if placement.support is not None:
             box = placement.support.world_mesh().bounds.astype(np.float32)
@@ -189,7 +180,7 @@ def compute_sequences(cfg: GenerateConfig, group: int, objs: list, indices: Opti
         # a placement where no sample can be grasped is redrawn (same generator: deterministic)
         if not all(isinstance(r, GraspFailed) for r in results):
             break
-    W, H = parse_resolution(cfg.resolution)
+    cams = cfg.cameras
     out = []
     for i, res in zip(group_indices, results):
         if i not in indices:
@@ -205,8 +196,10 @@ def compute_sequences(cfg: GenerateConfig, group: int, objs: list, indices: Opti
                 "sample": i - group * k, "object": obj.id, "object_source": obj.source, "placement": placement.to_json(),
                 "start_pose": pose_name, "models": sources, "placement_attempt": attempt, "quality": res.quality, "timings": res.timings,
                 "bone_labels": list(bm.bone_labels), "bone_parents": list(bm.bone_parents),
-                "marker_names": list(pipe.grasp_markers.names), "resolution": [W, H],
-                "first_person_preset": "aria", "first_person_pitch_deg": 25.0,
+                "marker_names": list(pipe.grasp_markers.names), "resolution": list(cfg.render.resolution),
+                "first_person_preset": cams.first_person_preset, "first_person_pitch_deg": cams.first_person_pitch_deg,
+                "third_person_seed_offset": cams.third_person_seed_offset,
+                "ground_size_m": cfg.appearance.ground_size_m,
             }
             with torch.no_grad():
                 rest_v, rest_b = bm.rest_model(torch.as_tensor(res.params["phenotype"][:1]))
@@ -255,24 +248,24 @@ def compute_group(cfg: GenerateConfig, group: int, indices: list[int]) -> list:
 
 def post_process(cfg: GenerateConfig, seq_dir: Path, timings: dict) -> None:
     """USD export and rendering of a finished sequence folder (before it is committed)."""
-    if cfg.usd != "none" or cfg.render:
+    r = cfg.render
+    if cfg.usd != "none" or r.enabled:
         from synth.sequence_io import load_scene
 
-        W, H = parse_resolution(cfg.resolution)
-        scene = load_scene(seq_dir, resolution=(W, H), cameras=tuple(cfg.cameras.split(",")),
-                           skeleton=cfg.usd == "skel", appearance=cfg.appearance)
+        scene = load_scene(seq_dir, resolution=r.resolution, cameras=tuple(cfg.cameras.names),
+                           skeleton=cfg.usd == "skel", appearance=cfg.appearance.style)
     if cfg.usd != "none":
         from scenes.usd_export import export_usd
 
         t = time.perf_counter()
         export_usd(scene, seq_dir / "scene.usdc", mode=cfg.usd)
         timings["usd"] = time.perf_counter() - t
-    if cfg.render:
+    if r.enabled:
         from render.sequence import render_sequence
         from render.video import sequence_videos
 
         t = time.perf_counter()
-        render_sequence(scene, seq_dir, cameras=[c.name for c in scene.cameras], resolution=(W, H), spp=cfg.spp,
-                        progress=False, seed=int(cfg.seed), denoise=cfg.denoise)
+        render_sequence(scene, seq_dir, cameras=[c.name for c in scene.cameras], resolution=r.resolution, spp=r.spp,
+                        progress=False, seed=int(cfg.seed), denoise=r.denoise)
         sequence_videos(seq_dir, fps=cfg.fps)
         timings["render"] = time.perf_counter() - t

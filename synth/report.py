@@ -19,6 +19,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from synth import manifest as _manifest
+from synth.config_io import flatten
 from synth.evaluate import PAPER, evaluate_run
 from synth.jsonio import json_default
 
@@ -447,13 +448,15 @@ def build_report(run_dir, recompute: bool = False, volume: bool = True, num_sequ
             ["evaluated", (ev or {}).get("num_evaluated", 0)]]
     if summary.get("wall_s") is not None:
         info.append(["wall time [s] (last generate call)", _fmt(summary["wall_s"])])
-    for k in ("objects", "count", "samples_per_placement", "frames", "quality", "grasp_source", "motion_source",
-              "device", "render", "cameras", "resolution", "spp", "seed", "workers", "shard", "executor"):
-        if k in resolved:
-            info.append([f"config: {k}", resolved[k]])
+    flat = flatten(resolved)
+    for k in ("preset", "objects", "count", "samples_per_placement", "frames", "grasp_source", "motion_source",
+              "device", "render.enabled", "cameras.names", "render.resolution", "render.spp", "appearance.style",
+              "seed", "workers", "shard", "executor"):
+        if k in flat:
+            info.append([f"config: {k}", flat[k]])
     if cfg.get("result"):
         info.append(["models used", ", ".join(f"{k}={v}" for k, v in cfg["result"].items()
-                                              if k in ("grasp_source", "motion_source", "quality"))])
+                                              if k in ("grasp_source", "motion_source", "preset"))])
     doc.table(["", "value"], info)
 
     doc.h("Metrics beside the paper")

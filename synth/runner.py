@@ -18,12 +18,12 @@ import shutil
 import sys
 import time
 import traceback
-from dataclasses import asdict
 from pathlib import Path
 from typing import Callable, Iterable, Optional
 
 from synth import manifest
-from synth.config import GenerateConfig, config_diff, cpu_cores, parse_shard
+from synth.config import GenerateConfig, cpu_cores, parse_shard
+from synth.config_io import ConfigError, config_diff, config_json, read_config_json
 from synth.jsonio import json_default, write_json
 
 STAGES = ("load", "grasp", "grasp_opt", "infill", "motion_opt", "write", "usd", "render")
@@ -52,7 +52,7 @@ def is_done(out: Path, seq_id: str) -> bool:
 
 
 # --------------------------------------------------------------------------- job (runs in a worker)
-def run_group(cfg_dict: dict, group: int, indices: list[int]) -> list[dict]:
+def run_group(cfg: GenerateConfig, group: int, indices: list[int]) -> list[dict]:
     """Compute one group and write its sequences; returns one manifest record per index."""
     import importlib
 
@@ -60,7 +60,6 @@ def run_group(cfg_dict: dict, group: int, indices: list[int]) -> list[dict]:
     # orchestration tests plug in a light job; heavy imports stay in the worker.
     compute_group = importlib.import_module(os.environ.get("SYNTH_JOB", "synth.job")).compute_group
 
-    cfg = GenerateConfig(**cfg_dict)
     out = Path(cfg.out)
     records = []
     t0 = time.time()
@@ -171,17 +170,24 @@ def prepare_out(cfg: GenerateConfig) -> Path:
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     cfg_path = out / "config.json"
-    new = cfg.result_fields()
-    if cfg_path.exists():
-        old = json.loads(cfg_path.read_text()).get("result", {})
-        diff = config_diff(old, new)
+    new = config_json(cfg)
+    has_sequences = any((out / "sequences").glob("seq_*/DONE"))
+    try:
+        old = read_config_json(cfg_path)
+    except ConfigError as exc:
+        if cfg.resume or cfg.only or has_sequences:
+            raise SystemExit(f"synth generate: {exc}; use a new --out") from None
+        old = None
+    if old is not None:
+        diff = config_diff(old.get("result", {}), new["result"])
         if diff and (cfg.resume or cfg.only):
-            raise SystemExit(f"synth generate: {out} was made with another configuration; refusing to resume.\n  "
-                             + "\n  ".join(diff) + "\nUse a new --out, or the original options.")
-        if not cfg.resume and not cfg.only and any((out / "sequences").glob("seq_*/DONE")):
-            raise SystemExit(f"synth generate: {out} already holds sequences; pass --resume to continue it "
-                             f"or choose a new --out")
-    write_json(cfg_path, {"result": new, "resolved": asdict(cfg)})
+            raise SystemExit(f"synth generate: {out} was made with another configuration; refusing to resume. "
+                             f"Changed keys (docs/config.md):\n  " + "\n  ".join(diff)
+                             + "\nUse a new --out, or the original options.")
+    if not cfg.resume and not cfg.only and has_sequences:
+        raise SystemExit(f"synth generate: {out} already holds sequences; pass --resume to continue it "
+                         f"or choose a new --out")
+    write_json(cfg_path, new)
     manifest.repair(out / "manifest.jsonl")
     # partial sequences from a killed run are redone
     for tmp in (out / "sequences").glob(".tmp-*") if (out / "sequences").exists() else []:
@@ -205,26 +211,25 @@ def plan(cfg: GenerateConfig) -> list[tuple[int, list[int]]]:
 
 
 def _executor(cfg: GenerateConfig, work: list[tuple[int, list[int]]]) -> Iterable[list[dict]]:
-    cfg_dict = asdict(cfg)
     if cfg.executor == "ray":
-        yield from _ray_executor(cfg, cfg_dict, work)
+        yield from _ray_executor(cfg, work)
         return
     if cfg.workers <= 1 or len(work) <= 1:
         _worker_init(_threads_per_worker(1))
         for g, idx in work:
-            yield run_group(cfg_dict, g, idx)
+            yield run_group(cfg, g, idx)
         return
     import multiprocessing as mp
 
     threads = _threads_per_worker(cfg.workers)
     ctx = mp.get_context("spawn")
     with ctx.Pool(cfg.workers, initializer=_worker_init, initargs=(threads,), maxtasksperchild=20) as pool:
-        futures = [pool.apply_async(run_group, (cfg_dict, g, idx)) for g, idx in work]
+        futures = [pool.apply_async(run_group, (cfg, g, idx)) for g, idx in work]
         for f in futures:
             yield f.get()
 
 
-def _ray_executor(cfg, cfg_dict, work):
+def _ray_executor(cfg, work):
     try:
         import ray
     except ImportError:
@@ -233,15 +238,15 @@ def _ray_executor(cfg, cfg_dict, work):
         ray.init(address=cfg.ray_address, ignore_reinit_error=True, include_dashboard=False,
                  log_to_driver=False, **({} if cfg.ray_address else {"num_cpus": max(1, cfg.workers)}))
     remote = ray.remote(num_cpus=1, max_retries=max(0, cfg.retries))(_ray_task)
-    pending = [remote.remote(cfg_dict, g, idx) for g, idx in work]
+    pending = [remote.remote(cfg, g, idx) for g, idx in work]
     while pending:
         ready, pending = ray.wait(pending, num_returns=1)
         yield ray.get(ready[0])
 
 
-def _ray_task(cfg_dict, group, indices):
+def _ray_task(cfg, group, indices):
     _worker_init(1)
-    return run_group(cfg_dict, group, indices)
+    return run_group(cfg, group, indices)
 
 
 def _source_notices(cfg: GenerateConfig) -> list[str]:

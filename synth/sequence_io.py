@@ -21,21 +21,19 @@ import numpy as np
 from synth.jsonio import json_default
 
 MOTION_FORMAT_VERSION = 1
+# How a sequence's scene is built, where its meta.json does not say (synth.config.CameraConfig and
+# AppearanceConfig take their defaults from these)
 FIRST_PERSON_PRESET = "aria"  # 110 deg: shows the hands and the object (hololens2: 66 deg)
 FIRST_PERSON_PITCH_DEG = 25.0  # camera axis below the head's gaze direction
-
-
-def write_sequence(seq_dir: Path, res, obj, placement, vsets: dict, faces: np.ndarray, fps: float, meta: dict,
-                   extra: Optional[dict] = None) -> None:
-    """extra: more arrays for motion.npz (the skinning rig for USD: bind_points, bind_world, skin_*)."""
-    arrays = motion_arrays(res, obj, placement, vsets, faces, fps, extra)
-    write_motion(seq_dir, arrays, sequence_meta(meta, res.vertices.shape[0], fps))
+THIRD_PERSON_SEED_OFFSET = 7  # the studio look's third-person viewpoint: generator seeded by seed + this
+GROUND_SIZE_M = 400.0  # the studio ground square: edges beyond the 100 m far clip, a straight horizon
 
 
 def motion_arrays(res, obj, placement, vsets: dict, faces: np.ndarray, fps: float,
                   extra: Optional[dict] = None) -> dict[str, np.ndarray]:
     """The arrays of motion.npz (see the module docstring) from one saga.pipeline.SampleResult,
-    its SceneObject and Placement, the body's vertex sets and faces."""
+    its SceneObject and Placement, the body's vertex sets and faces; extra: more arrays (the
+    skinning rig for USD: bind_points, bind_world, skin_*)."""
     from scipy.spatial import cKDTree
 
     pose = np.asarray(placement.transform, np.float64)
@@ -162,7 +160,8 @@ def scene_from_motion(m: dict, meta: dict, resolution: Optional[tuple[int, int]]
 
     look = look_for(meta, appearance)  # the style's random choices, drawn from the sequence's seed
     if "third" in cameras:
-        rng = camera_rng(look) or np.random.default_rng(int(meta.get("seed", 0)) + 7)
+        rng = camera_rng(look) or np.random.default_rng(
+            int(meta.get("seed", 0)) + int(meta.get("third_person_seed_offset", THIRD_PERSON_SEED_OFFSET)))
         pts = np.concatenate([m["body_vertices"][:, ::50], np.broadcast_to(m["object_vertices"][::20],
                               (T,) + m["object_vertices"][::20].shape)], axis=1)
         cams.append(third_person_camera(rng, pts, width=W, height=H, name="third", **camera_options(look)))
@@ -175,7 +174,7 @@ def scene_from_motion(m: dict, meta: dict, resolution: Optional[tuple[int, int]]
         body_vertices=m["body_vertices"], body_faces=m["body_faces"], obj=obj, object_pose=m["object_pose"],
         support=support, fps=float(m["fps"]), body_labels={"contact": m["body_contact"].astype(np.float32)},
         object_labels={"contact": m["object_vertex_contact"]}, body_vertex_segments=seg, keypoints=kp,
-        skeleton=skel, cameras=cams, ground_size=400.0,  # edges beyond the 100 m far clip: a straight horizon
+        skeleton=skel, cameras=cams, ground_size=float(meta.get("ground_size_m", GROUND_SIZE_M)),
         metadata={k: meta[k] for k in ("seed", "object", "placement", "models", "group", "id") if k in meta})
     scene.frame_attributes["foot_contact"] = m["foot_contact"]
     return apply_appearance(scene, look, texture_dir)

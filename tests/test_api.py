@@ -17,7 +17,7 @@ from synth.api import (Sequence, TorchGraspDataset, collate, export_usd, generat
                        render_sequence)
 
 REPO = Path(__file__).resolve().parents[1]
-FAST = {"quality": "fast", "frames": 16}
+FAST = {"preset": "fast", "frames": 16}
 W, H = 64, 48
 
 
@@ -37,7 +37,7 @@ def one_thread():
 def cli_seq_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("cli") / "run"
     r = subprocess.run([sys.executable, "-m", "synth", "generate", "--objects", "builtin:mug", "--count", "1",
-                        "--seed", "3", "--quality", "fast", "--frames", "16", "--no-render", "--usd", "none",
+                        "--seed", "3", "--preset", "fast", "--frames", "16", "--no-render", "--usd", "none",
                         "--out", str(out), "--log-format", "json"],
                        capture_output=True, text=True, cwd=REPO, env=_env(), timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
@@ -203,10 +203,14 @@ def test_errors_name_the_path_and_reason(seq, tmp_path):
         render_sequence(tmp_path / "empty")
     with pytest.raises(ValueError, match="out_dir"):
         render_sequence(Sequence(seq.arrays, seq.meta))  # in memory, never saved
-    with pytest.raises(ValueError, match="quality='best'"):
-        generate_sequence("mug", config={"quality": "best"})
-    with pytest.raises(ValueError, match="unknown options"):
-        generate_sequence("mug", config={"qualty": "fast"})
+    with pytest.raises(ValueError, match="preset 'best': expected one of default, fast"):
+        generate_sequence("mug", config={"preset": "best"})
+    with pytest.raises(ValueError, match="config: key 'quality' is now preset"):
+        generate_sequence("mug", config={"quality": "fast"})
+    with pytest.raises(ValueError, match=r"config: unknown key 'render\.sp' \(\[render\] has enabled"):
+        generate_sequence("mug", config={"render": {"sp": 2}})
+    with pytest.raises(ValueError, match="config: frames 1: must be >= 2"):
+        generate_sequence("mug", config={"frames": 1})
 
 
 def test_cli_help_does_not_load_the_api():

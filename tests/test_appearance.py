@@ -259,7 +259,9 @@ def test_recorded_style_precedence(tmp_path):
     seq = tmp_path / "run" / "sequences" / "seq_00000"
     seq.mkdir(parents=True)
     assert recorded_style(seq) == DEFAULT_APPEARANCE
-    (tmp_path / "run" / "config.json").write_text(json.dumps({"resolved": {"appearance": "studio"}}))
+    (tmp_path / "run" / "config.json").write_text(json.dumps({"resolved": {"appearance": {"style": "studio"}}}))
+    assert recorded_style(seq) == "studio"
+    (tmp_path / "run" / "config.json").write_text(json.dumps({"resolved": {"appearance": "studio"}}))  # older
     assert recorded_style(seq) == "studio"
     (seq / "appearance.json").write_text(json.dumps({"style": "varied"}))
     assert recorded_style(seq) == "varied"

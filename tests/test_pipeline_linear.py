@@ -12,7 +12,7 @@ from saga.pipeline import Pipeline, PipelineConfig
 @pytest.fixture(scope="module")
 def pipe():
     torch.set_num_threads(1)
-    cfg = PipelineConfig(frames=16, grasp_source="bootstrap", motion_source="linear", quality="fast")
+    cfg = PipelineConfig.fast(frames=16, grasp_source="bootstrap", motion_source="linear")
     return Pipeline(BodyModel(), config=cfg)
 
 

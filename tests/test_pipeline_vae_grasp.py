@@ -42,7 +42,7 @@ def test_vae_grasp_branch_optimizes_all_candidates_and_keeps_one_each(c):
     inp = PipelineInputs(object_id=obj.id, points=obj.points, normals=obj.normals, sdf=g.sdf,
                          pose=pl.transform.astype(np.float32), height=float(pl.height), support_box=box)
     model = WholeGraspVAE(VAEConfig()).eval()
-    pipe = Pipeline(BodyModel(), config=PipelineConfig(frames=16, motion_source="linear", quality="fast"),
+    pipe = Pipeline(BodyModel(), config=PipelineConfig.fast(frames=16, motion_source="linear"),
                     grasp_model=model)
     pipe.cfg.grasp_candidates = c
     params, mc, oc, g_info = pipe.grasp(inp, n=2, seed=3)
@@ -182,7 +182,7 @@ def test_a_motion_in_the_support_is_infilled_and_optimized_again(monkeypatch):
     torch.set_num_threads(1)
     bm = BodyModel()
     T = 6
-    pipe = Pipeline(bm, config=PipelineConfig(frames=T, motion_source="vae", grasp_source="bootstrap", quality="fast"),
+    pipe = Pipeline(bm, config=PipelineConfig.fast(frames=T, motion_source="vae", grasp_source="bootstrap"),
                     motion_model=object())
     rest = start_pose(bm, "relaxed")
     pipe.grasp = lambda inp, n, seed: (rest, np.zeros((1, 143), np.float32), np.zeros((1, 2048), np.float32),

@@ -434,20 +434,21 @@ def test_sequence_records_the_denoiser(seq):
 
 def test_cli_render_options():
     """synth generate and synth render take --resolution/--spp/--denoise|--no-denoise; the generate
-    config (written to config.json) carries them."""
+    config (written to config.json, and compared on resume) carries them."""
     import argparse
-    from dataclasses import asdict
 
     from render.sequence import DEFAULT_DENOISE, DEFAULT_RESOLUTION, DEFAULT_SPP
     from synth.commands import generate, render
+    from synth.config_io import result_dict
 
     g = argparse.ArgumentParser()
     generate.add_arguments(g)
     cfg = generate.config_from_args(g.parse_args([]))
-    assert (cfg.resolution, cfg.spp, cfg.denoise) == ("%dx%d" % DEFAULT_RESOLUTION, DEFAULT_SPP, DEFAULT_DENOISE)
+    r = cfg.render
+    assert (r.resolution, r.spp, r.denoise) == (DEFAULT_RESOLUTION, DEFAULT_SPP, DEFAULT_DENOISE)
     cfg = generate.config_from_args(g.parse_args(["--no-denoise", "--spp", "16", "--resolution", "320x240"]))
-    assert asdict(cfg)["denoise"] is False and (cfg.resolution, cfg.spp) == ("320x240", 16)
-    assert "denoise" not in cfg.result_fields()  # a render option: a resumed run may change it
+    assert cfg.render.denoise is False and (cfg.render.resolution, cfg.render.spp) == ((320, 240), 16)
+    assert result_dict(cfg)["render"] == {"enabled": True, "resolution": [320, 240], "spp": 16, "denoise": False}
     r = argparse.ArgumentParser()
     render.add_arguments(r)
     a = r.parse_args(["some/dir"])

@@ -44,7 +44,7 @@ def _fake_run(root: Path, n_done: int = 2, renders: bool = True) -> Path:
     out = root / "run"
     (out / "sequences").mkdir(parents=True)
     (out / "config.json").write_text(json.dumps({"resolved": {"objects": "builtin", "count": n_done + 1,
-                                                              "quality": "fast"}}))
+                                                              "preset": "fast", "render": {"spp": 2}}}))
     (out / "summary.json").write_text(json.dumps({"done": n_done, "failed": 1, "wall_s": 12.5,
                                                   "mean_stage_s": {"grasp_opt": 1.0, "motion_opt": 2.0}}))
     man = out / "manifest.jsonl"
