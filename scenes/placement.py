@@ -51,16 +51,16 @@ class PlacementConfig:
     height_range: tuple[float, float] = (0.5, 1.7)  # m, object centre above the ground
     distance_range: tuple[float, float] = (0.05, 1.1)  # m, horizontal start position -> object centre
     max_bearing_deg: float = 60.0  # the object's direction within this angle of the facing direction
-    support: Optional[str] = "pedestal"  # what the object stands on: "pedestal", "table" or none (it floats)
+    support: str = "pedestal"  # what the object stands on: "pedestal", "table" or "none" (it floats)
     support_gap: float = 0.002  # m between the object's lowest point and the support's top
     body_radius: float = 0.25  # m: a support footprint closer than this to the start is `support_near_start`
     clear_margin: float = 0.02  # m the start body keeps from the object's and the support's boxes
     max_draws: int = 50  # placements drawn until one keeps the start body clear
 
     def __post_init__(self):
-        if self.support == "none":  # how a TOML file says None
-            self.support = None
-        if self.support not in (None, "pedestal", "table"):
+        if self.support is None:
+            self.support = "none"
+        if self.support not in ("none", "pedestal", "table"):
             raise ValueError(f"placement support {self.support!r}: expected 'pedestal', 'table' or none")
         for name in ("height_range", "distance_range"):
             lo, hi = getattr(self, name)
@@ -155,7 +155,7 @@ def sample_placement(
 
     obj: a SceneObject (uses .vertices (V, 3) and .height_offset). config: the ranges and the support
     (default PlacementConfig()); overrides: PlacementConfig fields replacing config's (e.g.
-    support=None). The support's top sits support_gap below the object's lowest point.
+    support=None, the same as "none"). The support's top sits support_gap below the object's lowest point.
     keep_clear: (P, 3) world points (the start body) that must lie outside the object's and the
     support's boxes grown by clear_margin; placements are redrawn (same generator, so
     deterministic) up to max_draws times, and the draws that needed none are unchanged.
@@ -209,7 +209,7 @@ def _draw_placement(rng, obj, start_xy, facing, cfg: PlacementConfig) -> Placeme
     T[:3, 3] = position
     sup = None
     near = False
-    if cfg.support is not None:
+    if cfg.support != "none":
         sup = object_support(obj, T, cfg.support, cfg.support_gap)
         lo = sup.mesh.bounds[0, :2] + sup.transform[:2, 3]
         hi = sup.mesh.bounds[1, :2] + sup.transform[:2, 3]

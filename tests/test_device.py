@@ -79,7 +79,7 @@ def test_body_model_and_geometry_on_cuda_match_the_cpu():
 def test_generate_a_sequence_on_cuda(tmp_path):
     out = tmp_path / "run"
     r = subprocess.run([sys.executable, "-m", "synth", "generate", "--device", "cuda", "--objects", "builtin",
-                        "--count", "1", "--quality", "fast", "--usd", "none", "--no-render", "--workers", "1",
+                        "--count", "1", "--preset", "fast", "--usd", "none", "--no-render", "--workers", "1",
                         "--out", str(out)], capture_output=True, text=True, cwd=REPO, timeout=1500)
     assert r.returncode == 0, r.stderr[-3000:]
     z = np.load(next((out / "sequences").glob("*/motion.npz")))

@@ -10,7 +10,7 @@ import pytest
 pytestmark = pytest.mark.slow  # every test here shares one module fixture of two `synth generate` runs (~70 s)
 
 REPO = Path(__file__).resolve().parents[1]
-FAST = ["--objects", "builtin", "--quality", "fast", "--grasp", "bootstrap", "--motion", "linear",
+FAST = ["--objects", "builtin", "--preset", "fast", "--grasp", "bootstrap", "--motion", "linear",
         "--frames", "16", "--seed", "5", "--log-format", "json"]
 
 
@@ -71,7 +71,7 @@ def test_manifest_schema_and_failure(runs):
     assert {"type", "message", "traceback_file"} <= set(failed["error"])
     assert {"grasp_opt", "infill", "motion_opt"} <= set(done["timings"])
     cfg = json.loads((base / "a" / "config.json").read_text())
-    assert cfg["result"]["quality"] == "fast"
+    assert cfg["result"]["preset"] == "fast" and cfg["result"]["pipeline"]["motion_opt"]["steps2"] == 30
 
 
 def test_same_seed_same_motion(runs):

@@ -135,6 +135,20 @@ def test_resume_with_changed_config_is_refused(tmp_path):
     assert r.returncode != 0 and "seed: 1 -> 2" in r.stderr
     r = _gen(out, "--count", "2", "--seed", "1", check=False)
     assert r.returncode != 0 and "--resume" in r.stderr
+    # render settings decide the result too: a resumed run refuses them changed, naming the keys
+    r = _gen(out, "--count", "2", "--seed", "1", "--spp", "16", "--appearance", "studio", "--resume", check=False)
+    assert r.returncode != 0 and "render.spp: 2 -> 16" in r.stderr and "appearance.style: 'varied' -> 'studio'" in r.stderr
+    # orchestration keys may change: more sequences, other workers
+    _gen(out, "--count", "3", "--seed", "1", "--workers", "1", "--resume")
+    assert len(_digests(out)) == 3
+
+
+def test_resume_refuses_a_config_json_without_the_tree(tmp_path):
+    out = tmp_path / "old"
+    _gen(out, "--count", "1")
+    (out / "config.json").write_text(json.dumps({"result": {"seed": 0}, "resolved": {"seed": 0}}))
+    r = _gen(out, "--count", "1", "--resume", check=False)
+    assert r.returncode != 0 and "config.json: written by an older synth" in r.stderr
 
 
 def test_toml_config(tmp_path):
@@ -147,7 +161,7 @@ def test_toml_config(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("nonsense = 1\n")
     r = _gen(tmp_path / "t2", "--config", str(bad), check=False)
-    assert r.returncode != 0 and "unknown keys" in r.stderr
+    assert r.returncode != 0 and f"config file {bad}: unknown key 'nonsense'" in r.stderr
 
 
 @pytest.mark.slow
