@@ -135,14 +135,16 @@ CHOICES = {"grasp_source": ("auto", "vae", "bootstrap"), "motion_source": ("auto
 @dataclass
 class GenerateConfig:
     """Everything `synth generate` does. Build one with preset(name, ...) or synth.config_io; the
-    `preset` field records which preset the tree started from."""
+    `preset` field records which preset the tree started from. The keys from `out` on say how the
+    run is carried out, not what it makes (ORCHESTRATION_FIELDS, with `count`): a resumed run may
+    change them."""
     preset: str = "default"  # the named tree the other keys change: default (the paper's steps) or fast
     objects: str = "builtin"  # object folder (HO3D, YCB or flat layout), a mesh file, builtin or builtin:ID,...
     count: int = 50  # number of sequences
     seed: int = 0  # global seed: sequence i's draws derive from (seed, i // samples_per_placement)
     samples_per_placement: int = 1  # K sequences share one object, placement and start pose
     frames: int = 61  # frames per sequence (61 = 2 s at 30 fps)
-    fps: float = 30.0
+    fps: float = 30.0  # frames per second
     device: str = "cpu"  # torch device of the optimizers: cpu or cuda[:N]
     grasp_source: str = "auto"  # vae (WholeGrasp-VAE + GraspPose-Opt), bootstrap, or auto (its weights record says)
     motion_source: str = "auto"  # vae (MotionFill-VAE), linear, or auto (vae when its weights are shipped)
@@ -153,7 +155,6 @@ class GenerateConfig:
     cameras: CameraConfig = field(default_factory=CameraConfig)
     appearance: AppearanceConfig = field(default_factory=AppearanceConfig)
     render: RenderConfig = field(default_factory=RenderConfig)
-    # orchestration: how the run is carried out, not what it makes (a resumed run may change these)
     out: str = "runs/out"  # run directory
     workers: int = field(default_factory=cpu_cores)  # local worker processes: one per available core
     shard: Optional[str] = None  # I/N: this machine's share of a job array (whole placement groups)

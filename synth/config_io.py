@@ -215,13 +215,13 @@ def _table(d: dict, name: str, lines: list[str]) -> None:
     for k, v in d.items():
         if isinstance(v, dict):
             continue
-        lines.append(f"# {k} = (unset)" if v is None else f"{k} = {_toml_value(v)}")
+        lines.append(f"# {k} = (unset)" if v is None else f"{k} = {toml_value(v)}")
     for k, v in d.items():
         if isinstance(v, dict):
             _table(v, f"{name}.{k}" if name else k, lines)
 
 
-def _toml_value(v) -> str:
+def toml_value(v) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, float):
@@ -232,7 +232,7 @@ def _toml_value(v) -> str:
     if isinstance(v, str):
         return json.dumps(v)
     if isinstance(v, list):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
     raise TypeError(f"no TOML form for {v!r}")
 
 
