@@ -8,11 +8,11 @@ import pytest
 
 from render.camera import intrinsics_from_fov, look_at
 from render.mitsuba_renderer import Renderer
-from render.toy import toy_scene
 from scenes.appearance import (LIGHTING_KINDS, apply_appearance, fit_room, hand_triangles, inside_room,
                                sample_appearance, scene_points)
 from scenes.cameras import third_person_camera
 from scenes.scene import SEGMENT_IDS, AnimatedScene, Camera, Material, MeshTrack
+from tests.toy_scene import toy_scene
 
 W, H = 40, 30
 TOP_HEIGHT = 2.2  # m above the floor, looking straight down

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from render.sequence import render_sequence
-from render.toy import toy_scene
 from scenes.scene import SEGMENT_IDS
 from synth.dataset import GraspDataset
+from tests.toy_scene import toy_scene
 
 W, H = 64, 48
 

@@ -1,4 +1,4 @@
-"""Tiny Mitsuba renders (64x48, 4 spp) of render.toy.toy_scene: camera convention, label passes, EXR."""
+"""Tiny Mitsuba renders (64x48, 4 spp) of tests.toy_scene: camera convention, label passes, EXR."""
 import json
 
 import numpy as np
@@ -8,8 +8,8 @@ from render.camera import intrinsics_from_fov, look_at, pixel_rays
 from render.exr import CHANNELS, read_exr, read_frame_exr
 from render.mitsuba_renderer import Renderer, triangle_segments
 from render.sequence import render_sequence
-from render.toy import BALL_CENTER, BODY_XY, toy_scene
 from scenes.scene import SEGMENT_IDS, MeshTrack
+from tests.toy_scene import BALL_CENTER, BODY_XY, toy_scene
 
 W, H = 64, 48
 BODY_IDS = {SEGMENT_IDS[k] for k in ("body", "left_hand", "right_hand")}

@@ -4,9 +4,9 @@ import json
 import numpy as np
 import pytest
 
-from render.toy import toy_scene
 from render.video import count_frames, grid_video, side_by_side, tile, write_video
 from synth.cli import main
+from tests.toy_scene import toy_scene
 
 W, H = 64, 48
 T = 3
