@@ -33,7 +33,7 @@ def main() -> None:
     from saga.grasp.optimize import grasp_pose_opt
     from saga.grasp.vae import sample_grasps
     from scenes.objects import load_builtin
-    from synth.eval_grasp import _opt_config, _steps, load_models, make_scene
+    from synth.eval_grasp.evaluation import _opt_config, _steps, load_models, make_scene
 
     lm = load_models(a.weights)[0]
     scene = make_scene(load_builtin(ids=[a.object])[0], a.seed, a.n, (0.7, 1.5), True)

@@ -35,8 +35,8 @@ def main():
     from saga.grasp.optimize import grasp_pose_opt
     from saga.grasp.train import marker_apd
     from saga.grasp.vae import sample_grasps
-    from synth.eval_grasp import (_opt_config, body_metrics, load_models, make_scene, run_bootstrap,
-                                  select_objects, summarize)
+    from synth.eval_grasp.evaluation import (_opt_config, body_metrics, load_models, make_scene, run_bootstrap,
+                                             select_objects, summarize)
 
     print(f"machine: {machine_info()}")
     temps = [float(t) for t in args.temps.split(",")]

@@ -136,7 +136,7 @@ def test_dataset_split_and_heuristic_prior(tmp_path):
 
     from saga.body.model import BodyParams, default_body
     from saga.grasp.parts import grasp_parts
-    from synth.eval_grasp import EvalError, dataset_split, hand_contact_prior, heuristic_threshold
+    from synth.eval_grasp.evaluation import EvalError, dataset_split, hand_contact_prior, heuristic_threshold
 
     bm = default_body("cpu")
     params = BodyParams.zeros(4)
@@ -169,7 +169,7 @@ def test_dataset_split_and_heuristic_prior(tmp_path):
 
 def test_placements_give_one_record_each_and_the_apd_target_uses_their_means(weights, tmp_path):
     from synth.cli import main
-    from synth.eval_grasp import BOOTSTRAP, apd_by_object
+    from synth.eval_grasp.evaluation import BOOTSTRAP, apd_by_object
 
     js, md = tmp_path / "e.json", tmp_path / "e.md"
     assert main(_argv(weights, tmp_path, "--no-without", "--no-volume", "--placements", "2", "--seed", "3",

@@ -2,7 +2,7 @@
 
 Modes handed to their own modules:
     `synth eval motion ...`  synth/eval_motion.py: motion infilling on mocap windows (Table 3)
-    `synth eval grasp ...`   synth/eval_grasp.py: whole-body grasp models vs the bootstrap synthesizer (Table 1)
+    `synth eval grasp ...`   synth/eval_grasp/: whole-body grasp models vs the bootstrap synthesizer (Table 1)
 """
 from __future__ import annotations
 

@@ -1,37 +1,12 @@
-"""`synth eval grasp --weights A.pt[,B.pt...]`: whole-body grasps in the paper's Table 1 form.
+"""Whole-body grasp evaluation in the paper's Table 1 form: inputs, methods, metrics, aggregation.
 
-For each object (default: the validation objects of `--data` found in the `--objects`
-libraries, plus the built-in library) and one seeded placement per object (scenes.placement,
-the `synth data grasps` height range; `--placements K`: K of them, seeds SEED..SEED+K-1),
-n grasps (default 16, one batch) come from:
-  - each model checkpoint (WholeGrasp-VAE, WholeGrasp-single, GrabNet-style), evaluated
-      w/o opt.: bodies recovered from the sampled markers with E_fit + E_cont^g only (the
-                paper's footnote; GrabNet-style: its decoded body parameters as they are),
-      w/ opt.:  GraspPose-Opt (saga.grasp.optimize.grasp_pose_opt) with the model's contacts;
-                models without contact outputs get the heuristic hand-contact term below;
-  - the bootstrap synthesizer (saga.grasp.synthesize) for the same object and placement
-    (an optimization method: one row, all n candidates, plus its quality-filter pass rate).
-Metrics (saga.metrics, whole body mesh vs object mesh): APD of the 143 markers (m; w/o rows:
-the sampled markers, w/ rows: the optimized bodies' markers), contact ratio (some body vertex
-within 5 mm), interpenetration volume (cm^3) and depth (cm), means over samples then over
-(object, placement) records; a model's APD is set beside the synthesizer's per unseen object as
-the mean over its placements.
-Seconds per grasp = (sampling + full GraspPose-Opt) / n, one batch of n.
-
-WholeGrasp-single heuristic contact (paper appendix, E_cont^h): models without contact outputs
-(single, GrabNet-style) are optimized with E_cont^h in place of the mutual contact term: hand
-vertices whose prior contact rate C_h passes the cut and that lie within 2 cm of the object are
-pulled onto it (saga.grasp.losses.heuristic_contact_loss). C_H is each right-hand vertex's rate of
-being within 1 cm of the object over the training shards of `--data`. The cut is the paper's 0.7,
-lowered to the 90th percentile of C_H when that is smaller (see heuristic_threshold).
-
-Writes --json / --md, and with --sheet FILE.png five random samples for one unseen object in
-the form of the paper's Fig. 5 (front and top views, hand close-up, object contact map).
+What is evaluated and how is described in synth.eval_grasp (the command); synth.eval_grasp.tables
+writes the results, synth.eval_grasp.figures the Fig. 5 sheet.
 """
 from __future__ import annotations
 
-import argparse
 import json
+import os
 import platform
 import sys
 import time
@@ -59,48 +34,6 @@ PAPER_HEURISTIC_THRESHOLD = 0.7  # C_h cut of E_cont^h (the 2 cm gate: GraspOptC
 class EvalError(ValueError):
     """Bad input to the evaluation (weights, objects, options): reported without a traceback."""
 
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--weights", default=None, metavar="A.pt[,B.pt...]",
-                   help="comma-separated WholeGrasp-VAE checkpoints (any kind: wholegrasp, single, grabnet); "
-                        "default: the shipped saga/weights/wholegrasp.pt")
-    p.add_argument("--data", type=Path, default=None, metavar="DIR",
-                   help="grasp dataset folder: its validation objects are evaluated and its training shards give "
-                        "the heuristic hand-contact prior of the models without contact outputs")
-    p.add_argument("--objects", default="builtin", metavar="LIBS",
-                   help="comma-separated object libraries to find objects in (folders or 'builtin'; default builtin)")
-    p.add_argument("--object", nargs="+", default=None, metavar="ID",
-                   help="evaluate these object ids only (default: the --data validation objects + the built-in library)")
-    p.add_argument("--n", type=int, default=16, help="grasps per object and method, one batch (default 16)")
-    p.add_argument("--seed", type=int, default=0, help="placement, body shape and sampling seed")
-    p.add_argument("--placements", type=int, default=1, metavar="K",
-                   help="placements per object, seeds SEED..SEED+K-1 (default 1); a model's APD is then set beside "
-                        "the synthesizer's as each object's mean over its placements (one batch's APD varies by +-25%% between "
-                        "placements)")
-    p.add_argument("--height-range", default="0.7,1.5", help="object height range in m (as `synth data grasps`)")
-    p.add_argument("--temperature", type=float, default=None, metavar="T",
-                   help="prior temperature, z ~ N(0, T^2 I) (default: each weights record's sampling_temperature, "
-                        "else 1, the paper's)")
-    p.add_argument("--opt-steps", default="300,400,500", help="GraspPose-Opt steps per stage (default the paper's)")
-    p.add_argument("--synth-steps", default="160,140", help="bootstrap synthesizer IK,closing steps")
-    p.add_argument("--fast", action="store_true", help="reduced steps (GraspPose-Opt 60,80,100; synthesizer 50,40)")
-    p.add_argument("--no-bootstrap", action="store_true", help="skip the bootstrap synthesizer rows")
-    p.add_argument("--no-without", action="store_true",
-                   help="skip the w/o-opt. rows of the marker models (their fit costs about as much as GraspPose-Opt)")
-    p.add_argument("--no-volume", action="store_true", help="skip the interpenetration volume (mesh booleans)")
-    p.add_argument("--physics", action="store_true",
-                   help="also run the MuJoCo hold / squeeze / lift tests on every w/ opt. grasp (docs/physics.md)")
-    p.add_argument("--friction", type=float, default=1.0, help="friction coefficient of --physics (default 1.0)")
-    p.add_argument("--json", type=Path, default=None, metavar="FILE", help="write the results as JSON")
-    p.add_argument("--md", type=Path, default=None, metavar="FILE", help="write the Table-1 markdown")
-    p.add_argument("--sheet", type=Path, default=None, metavar="FILE.png",
-                   help="five random samples for one unseen object (the paper's Fig. 5)")
-    p.add_argument("--sheet-object", default=None, metavar="ID", help="object of the sheet (default: first unseen)")
-    p.add_argument("--threads", type=int, default=1, help="torch CPU threads per process (default 1)")
-    p.add_argument("--workers", type=int, default=1,
-                   help="objects (and their placements) evaluated in parallel processes (default 1; s/grasp is per "
-                        "process, so use at most one worker per free core)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 # --- inputs ---------------------------------------------------------------------------------
@@ -439,7 +372,8 @@ def run_bootstrap(bm, scene: Scene, n: int, seed: int, steps: tuple, volume: boo
     return res
 
 
-# --- aggregation and output ------------------------------------------------------------------
+
+# --- aggregation ---------------------------------------------------------------------------------
 def _rows(results: list[dict]) -> list[tuple[str, str]]:
     """(method, variant) rows in table order."""
     rows, seen = [], set()
@@ -507,264 +441,7 @@ def apd_by_object(results: list[dict], name: str) -> dict:
             for k, v in out.items()}
 
 
-def _fmt(x: float, nd: int) -> str:
-    return "n/a" if x is None or not np.isfinite(x) else f"{x:.{nd}f}"
-
-
-def markdown(res: dict) -> str:
-    s = res["settings"]
-    lines = [f"# Whole-body grasp evaluation (Table 1 form)", "",
-             f"{s['n']} grasps per object and method, {_placements_text(s)}, heights "
-             f"{s['height_range'][0]}-{s['height_range'][1]} m); GraspPose-Opt steps {tuple(s['opt_steps'])}, "
-             f"synthesizer steps {tuple(s['synth_steps'])}; prior temperature "
-             f"{', '.join(f'{t:g}' for t in s.get('temperatures', [])) or '1'}; {s['threads']} torch thread(s) on "
-             f"{s['machine']} (load average at start {s['load_average']}).",
-             "w/o opt.: bodies fitted to the sampled markers with E_fit + E_cont^g only (GrabNet-style: decoded "
-             "parameters as they are). APD [m] of the 143 markers: sampled markers for w/o rows, the optimized "
-             "bodies' markers for w/ rows. Contact: some body vertex within 5 mm of the object mesh. "
-             "s/grasp: sampling + GraspPose-Opt (synthesizer: its whole run), batch of n, wall clock (process CPU "
-             "time in brackets: about what an idle core takes at 1 thread). "
-             "Filter: share passing the bootstrap dataset's quality filter (saga.grasp.labels).", ""]
-    for title, key in (("Unseen (validation) objects", "unseen"), ("All evaluated objects", "all")):
-        agg = res["summary"][key]
-        if not agg.get("objects"):
-            continue
-        lines += [f"## {title}: {', '.join(agg['objects'])}", "",
-                  "| Method | APD ↑ | Contact ratio ↑ | Inter. vol. [cm³] ↓ | Inter. depth [cm] ↓ | s / grasp (CPU) "
-                  "| filter pass |",
-                  "|---|---|---|---|---|---|---|"]
-        for name, var in _rows([r for r in res["objects"] if r["unseen"] or key == "all"]):
-            r = agg[name][var]
-            label = name if name == BOOTSTRAP else f"{name} {'w/o' if var == 'without' else 'w/'} opt."
-            sec = (f"{_fmt(r['seconds_per_grasp'], 2)} ({_fmt(r['cpu_seconds_per_grasp'], 2)})"
-                   if var == "with" else "-")
-            lines.append(f"| {label} | {_fmt(r['apd'], 3)} | {_fmt(r['contact_ratio'], 3)} | "
-                         f"{_fmt(r['volume_cm3'], 2)} | {_fmt(r['depth_cm'], 2)} | {sec} | "
-                         f"{_fmt(r['accepted_rate'], 2)} |")
-            if name == BOOTSTRAP:
-                lines.append(f"| {BOOTSTRAP}, accepted grasps only (APD) | {_fmt(r['apd_accepted'], 3)} "
-                             f"| | | | | |")
-        lines.append("")
-    lines += ["## Per object and placement, w/ opt.", "",
-              "| Object | seed | unseen | Method | APD | Contact | Vol. [cm³] | Depth [cm] |", "|---|---|---|---|---|---|---|---|"]
-    for r in res["objects"]:
-        for name, mr in r["methods"].items():
-            w = mr["with"]
-            lines.append(f"| {r['object']} | {r.get('seed', s['seed'])} | {'yes' if r['unseen'] else 'no'} | {name} | "
-                         f"{_fmt(w['apd'], 3)} | {_fmt(w['contact_ratio'], 2)} | {_fmt(w['volume_cm3'], 2)} | "
-                         f"{_fmt(w['depth_cm'], 2)} |")
-    lines += _physics_markdown(res)
-    lines += ["", "## Unseen objects, w/ opt.: beside the paper and the synthesizer", ""]
-    for name, c in res["comparison"].items():
-        if not isinstance(c, dict):
-            lines.append(f"- {c}")
-            continue
-        f, pp = c["figures"], c["paper"]
-        lines.append(f"- {name}: contact {_fmt(f['contact_ratio'], 3)} (paper {pp['contact_ratio']:g}), volume "
-                     f"{_fmt(f['volume_cm3'], 2)} cm³ (paper {pp['volume_cm3']:g}), depth {_fmt(f['depth_cm'], 2)} cm "
-                     f"(paper {pp['depth_cm']:g}), {_fmt(f['seconds_per_grasp'], 1)} s per grasp "
-                     f"({_fmt(f['cpu_seconds_per_grasp'], 1)} s CPU)")
-        for oid, o in c["apd_by_object"].items():
-            lines.append(f"  - APD on {oid}: {o['model']:.3f} vs the synthesizer's {o['bootstrap']:.3f} "
-                         f"(mean of {o['placements']} placement(s); at least as high at {o['wins']})")
-    lines += ["", "Paper (GRAB, SMPL-X), for orientation: " + "; ".join(
-        f"{k} {v[0]} / {v[1]} / {v[2]} / {v[3]}" for k, v in PAPER_TABLE1.items()), ""]
-    return "\n".join(lines)
-
-
-def _physics_markdown(res: dict) -> list[str]:
-    """Hold / lift rates of the w/ opt. grasps per object, placement and method (--physics)."""
-    recs = [(r, name, mr["physics"]) for r in res["objects"] for name, mr in r["methods"].items() if "physics" in mr]
-    if not recs:
-        return []
-    lines = ["", f"## Physics, w/ opt. (MuJoCo, friction {res['settings'].get('friction')}; docs/physics.md)", "",
-             "| Object | seed | Method | static hold | squeeze hold | lift | squeeze displ. median / p90 [cm] "
-             "| not simulated |", "|---|---|---|---|---|---|---|---|"]
-    for r, name, p in recs:
-        d = p.get("squeeze_displacement") or {}
-        disp = ("n/a" if d.get("median_m") is None else f"{100 * d['median_m']:.1f} / {100 * d['p90_m']:.1f}")
-        bad = ", ".join(f"{k} {v}" for k, v in sorted(p.get("statuses", {}).items()) if k != "ok") or "-"
-        lines.append(f"| {r['object']} | {r.get('seed', res['settings']['seed'])} | {name} | "
-                     f"{_fmt(p['static_hold_rate'], 2)} | {_fmt(p['squeeze_hold_rate'], 2)} | "
-                     f"{_fmt(p['lift_rate'], 2)} | {disp} | {bad} |")
-    return lines
-
-
-def _placements_text(s: dict) -> str:
-    k = int(s.get("placements", 1))
-    return (f"one placement per object (seed {s['seed']}" if k == 1 else
-            f"{k} placements per object (seeds {s['seed']}-{s['seed'] + k - 1}, each its own body shapes and samples")
-
-
-def _clean(o):
-    """JSON-safe: NaN -> None, numpy -> python."""
-    if isinstance(o, dict):
-        return {k: _clean(v) for k, v in o.items() if not k.startswith("_")}
-    if isinstance(o, (list, tuple)):
-        return [_clean(v) for v in o]
-    if isinstance(o, (np.floating, float)):
-        return None if not np.isfinite(o) else float(o)
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, np.bool_):
-        return bool(o)
-    return o
-
-
-# --- the Fig. 5 sheet ---------------------------------------------------------------------------
-def _unit(v) -> np.ndarray:
-    v = np.asarray(v, np.float64)
-    return v / max(np.linalg.norm(v), 1e-12)
-
-
-def _rotz(v: np.ndarray, deg: float) -> np.ndarray:
-    a = np.radians(deg)
-    c, s = np.cos(a), np.sin(a)
-    return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]])
-
-
-def draw_meshes(ax, meshes: list, direction, up=(0.0, 0.0, 1.0), bounds=None) -> None:
-    """Orthographic flat-shaded drawing (painter's algorithm) of meshes [(V (n, 3), F (m, 3), rgb (3,) or (m, 3))]
-    seen along `direction` (from the eye into the scene). bounds: (2, 3) world box to frame (default: all)."""
-    from matplotlib.collections import PolyCollection
-
-    d = _unit(direction)
-    r = np.cross(d, up)
-    if np.linalg.norm(r) < 1e-6:
-        r = np.cross(d, (0.0, 1.0, 0.0))
-    r = _unit(r)
-    u = np.cross(r, d)
-    light = _unit(-d + 0.5 * u - 0.3 * r)
-    polys, cols, depth = [], [], []
-    for V, F, rgb in meshes:
-        V, F = np.asarray(V, np.float64), np.asarray(F, np.int64)
-        if len(F) == 0:
-            continue
-        tri = V[F]  # (m, 3, 3)
-        n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
-        shade = 0.35 + 0.65 * np.abs(n @ light)
-        base = np.broadcast_to(np.asarray(rgb, np.float64), (len(F), 3))
-        cols.append(np.clip(base * shade[:, None], 0, 1))
-        polys.append(np.stack([tri @ r, tri @ u], -1))
-        depth.append(tri.mean(1) @ d)
-    if not polys:
-        return
-    polys, cols, depth = np.concatenate(polys), np.concatenate(cols), np.concatenate(depth)
-    order = np.argsort(-depth)  # farthest first
-    ax.add_collection(PolyCollection(polys[order], facecolors=cols[order], edgecolors=cols[order], linewidths=0.15))
-    if bounds is None:
-        lo, hi = polys.reshape(-1, 2).min(0), polys.reshape(-1, 2).max(0)
-    else:
-        b = np.asarray(bounds, np.float64)
-        corners = np.array([[b[i, 0], b[j, 1], b[k, 2]] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
-        uv = np.stack([corners @ r, corners @ u], -1)
-        lo, hi = uv.min(0), uv.max(0)
-    c, h = 0.5 * (lo + hi), 0.5 * (hi - lo).max() * 1.05
-    ax.set_xlim(c[0] - h, c[0] + h)
-    ax.set_ylim(c[1] - h, c[1] + h)
-    ax.set_aspect("equal")
-    ax.axis("off")
-
-
-BODY_RGB, SUPPORT_RGB = (0.86, 0.80, 0.74), (0.55, 0.50, 0.45)
-
-
-def write_sheet(path: Path, res: dict, sheets: dict, objects: dict, object_id: Optional[str]) -> dict:
-    """Five random samples (rows) x [front view, top view, hand close-up, object contact map] as the paper's Fig. 5."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import torch
-    from matplotlib import colormaps
-
-    from saga.body.model import BodyParams, default_body
-    from saga.body.rotations import rot6d_to_matrix
-    from saga.grasp.parts import grasp_parts
-
-    objs = res["objects"]
-    if object_id is None:
-        pick = next((r for r in objs if r["unseen"]), objs[0])
-    else:
-        pick = next((r for r in objs if r["object"] == object_id), None)
-        if pick is None:
-            raise EvalError(f"--sheet-object {object_id!r} was not evaluated (have: {[r['object'] for r in objs]})")
-    names = list(pick["methods"])
-    method = next((k for k in names if pick["methods"][k]["kind"] == "wholegrasp"), names[0])
-    st = res["settings"]
-    src = sheets[(pick["object"], method)]
-    scene = make_scene(objects[pick["object"]], st["seed"], st["n"], tuple(st["height_range"]), pick["unseen"])
-    params = BodyParams.from_numpy(src["params"])
-    seed = st["seed"]
-    n = params.batch_size
-    idx = np.sort(np.random.default_rng(seed).choice(n, size=min(5, n), replace=False))
-    bm = default_body("cpu")
-    parts = grasp_parts("cpu")
-    with torch.no_grad():
-        V = bm(params.index(torch.as_tensor(idx)), full=True).vertices.cpu().numpy()
-    F = bm.faces.cpu().numpy()
-    in_hand = np.zeros(V.shape[1], bool)
-    in_hand[parts.rhand.cpu().numpy()] = True
-    hand_faces = F[in_hand[F].all(1)]
-    OV, OF = scene.world_vertices, np.asarray(scene.obj.faces)
-    orgb = np.asarray(scene.obj.color, np.float64) ** (1 / 2.2)  # linear albedo -> display
-    sup = scene.placement.support
-    sup_mesh = [] if sup is None else [(sup.world_mesh().vertices, sup.world_mesh().faces, SUPPORT_RGB)]
-    oc = src["object_contact"]
-    if oc is not None:
-        contact, contact_label = oc[idx], "predicted object contact"
-    else:  # no contact output: show where the optimized body touches (object points within 5 mm)
-        pts = scene.gobj.points @ scene.pose[:3, :3].T + scene.pose[:3, 3]
-        contact = np.stack([(np.linalg.norm(pts[:, None] - V[k][None, ::2], axis=-1).min(1) < 0.005).astype(float)
-                            for k in range(len(idx))])
-        contact_label = "measured contact (<= 5 mm)"
-    # object-vertex colours from the nearest of the 2048 labelled points
-    pts_w = scene.gobj.points @ scene.pose[:3, :3].T + scene.pose[:3, 3]
-    nn = np.argmin(((OV[:, None] - pts_w[None]) ** 2).sum(-1), axis=1) if len(OV) * len(pts_w) < 4e7 else \
-        np.array([int(np.argmin(((pts_w - v) ** 2).sum(-1))) for v in OV])
-    cmap = colormaps["jet"]
-    rows = len(idx)
-    fig, axes = plt.subplots(rows, 4, figsize=(12, 3 * rows), squeeze=False, layout="constrained")
-    ocentre = OV.mean(0)
-    for row, k in enumerate(idx):
-        v = V[row]
-        Rg = rot6d_to_matrix(params.global_orient[k:k + 1].detach())[0].cpu().numpy()
-        facing = Rg @ np.array([0.0, -1.0, 0.0])
-        facing = _unit([facing[0], facing[1], 0.0])
-        scene_meshes = [(v, F, BODY_RGB), (OV, OF, orgb), *sup_mesh]
-        front = _unit(_rotz(-facing, 35.0) + np.array([0.0, 0.0, -0.25]))
-        draw_meshes(axes[row, 0], scene_meshes, front)
-        draw_meshes(axes[row, 1], scene_meshes, (0.0, 0.0, -1.0), up=tuple(facing))
-        hc = v[in_hand].mean(0)
-        side = _unit(ocentre - hc)
-        box = np.stack([v[in_hand].min(0), v[in_hand].max(0)])
-        box = np.stack([np.minimum(box[0], ocentre - 0.02), np.maximum(box[1], ocentre + 0.02)])
-        draw_meshes(axes[row, 2], [(v, hand_faces, BODY_RGB), (OV, OF, orgb)], _rotz(side, 50.0), bounds=box)
-        vc = contact[row][nn]
-        fc = cmap(np.clip(vc[OF].mean(1), 0, 1))[:, :3]
-        draw_meshes(axes[row, 3], [(OV, OF, fc)], side)
-        a = pick["methods"][method]["with"]["per_sample"]
-        axes[row, 0].set_title(f"sample {k}: contact {'yes' if a['contact'][k] else 'no'}, "
-                               f"depth {a['depth_cm'][k]:.2f} cm", fontsize=8)
-        axes[row, 1].set_title("top view", fontsize=8)
-        axes[row, 2].set_title("hand close-up", fontsize=8)
-        axes[row, 3].set_title(contact_label, fontsize=8)
-    fig.suptitle(f"{method} w/ GraspPose-Opt: {len(idx)} random samples for "
-                 f"{'unseen ' if pick['unseen'] else ''}object {pick['object']} (one placement, height "
-                 f"{scene.placement.height:.2f} m)", fontsize=10)
-    from matplotlib.cm import ScalarMappable
-
-    fig.colorbar(ScalarMappable(cmap=cmap), ax=axes[:, 3].tolist(), fraction=0.05, label="contact probability")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
-    return {"file": str(path), "object": pick["object"], "method": method, "samples": [int(i) for i in idx],
-            "contact_map": contact_label}
-
-
-# --- the command -------------------------------------------------------------------------------
+# --- one object, all objects ---------------------------------------------------------------------
 @dataclass
 class EvalConfig:
     n: int
@@ -886,7 +563,7 @@ def evaluate(args, progress=None) -> tuple[dict, dict, dict]:
     n_methods = len(models) + int(cfg.bootstrap)
     jobs_in = [(o, seed) for o in objects for seed in range(args.seed, args.seed + placements)]
     bar = progress(total=len(jobs_in) * n_methods) if progress else None
-    load = " ".join(f"{x:.2f}" for x in __import__("os").getloadavg())
+    load = " ".join(f"{x:.2f}" for x in os.getloadavg())
     by_object: dict = {}
     t_all = time.perf_counter()
     if args.workers == 1:
@@ -946,30 +623,3 @@ def evaluate(args, progress=None) -> tuple[dict, dict, dict]:
     res["summary"] = {"unseen": aggregate(results, True), "all": aggregate(results, False)}
     res["comparison"] = compare_on_unseen(results)
     return res, sheets, {o.id: o for o in objects}
-
-
-def run(args) -> int:
-    import torch
-
-    torch.set_num_threads(max(1, int(args.threads)))
-    progress = None
-    if not args.quiet:
-        from tqdm import tqdm
-
-        progress = lambda total: tqdm(total=total, unit="run", dynamic_ncols=True, file=sys.stderr)  # noqa: E731
-    try:
-        res, sheets, objects = evaluate(args, progress)
-        if args.sheet is not None:
-            res["sheet"] = write_sheet(args.sheet, res, sheets, objects, args.sheet_object)
-    except EvalError as exc:
-        print(f"synth eval grasp: {exc}", file=sys.stderr)
-        return 2
-    md = markdown(res)
-    print(md)
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(_clean(res), indent=1) + "\n")
-    if args.md:
-        args.md.parent.mkdir(parents=True, exist_ok=True)
-        args.md.write_text(md)
-    return 0
