@@ -128,6 +128,11 @@ def test_bad_keys_name_the_file_and_key(tmp_path, text, message):
     assert message in str(e.value)
 
 
+def test_the_former_quality_flag_names_its_replacement():
+    with pytest.raises(SystemExit, match="--quality is now --preset"):
+        _cli("--quality", "fast")
+
+
 def test_missing_file():
     with pytest.raises(SystemExit, match="config file /no/such.toml: not found"):
         _cli("--config", "/no/such.toml")
