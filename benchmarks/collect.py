@@ -5,7 +5,7 @@
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-ORDER = ["body", "scenes", "geometry", "mocap", "grasp", "wholegrasp", "motionfill", "pipeline", "usd", "render",
+ORDER = ["body", "scenes", "geometry", "mocap", "grasp", "grasp_physics", "wholegrasp", "motionfill", "pipeline", "usd", "render",
          "scale", "report", "naturalness", "main_job"]
 
 

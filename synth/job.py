@@ -195,6 +195,7 @@ def compute_sequences(cfg: GenerateConfig, group: int, objs: list, indices: Opti
                 "id": sequence_id(i), "index": i, "group": f"g{group:05d}", "seed": int(cfg.seed), "sample_seed": seed,
                 "sample": i - group * k, "object": obj.id, "object_source": obj.source, "placement": placement.to_json(),
                 "start_pose": pose_name, "models": sources, "placement_attempt": attempt, "quality": res.quality, "timings": res.timings,
+                "grasp_type": _grasp_type(res, group_indices.index(i)),
                 "bone_labels": list(bm.bone_labels), "bone_parents": list(bm.bone_parents),
                 "marker_names": list(pipe.grasp_markers.names), "resolution": list(cfg.render.resolution),
                 "first_person_preset": cams.first_person_preset, "first_person_pitch_deg": cams.first_person_pitch_deg,
@@ -214,6 +215,12 @@ def compute_sequences(cfg: GenerateConfig, group: int, objs: list, indices: Opti
             exc.traceback = traceback.format_exc()
             out.append((i, exc))
     return out
+
+
+def _grasp_type(res, j: int):
+    """The grasp type of sample j (saga.grasp.synthesize.GRASP_TYPES; "vae" for WholeGrasp-VAE grasps)."""
+    kinds = ((res.info or {}).get("grasp") or {}).get("kind") or []
+    return kinds[j] if j < len(kinds) else None
 
 
 def compute_group(cfg: GenerateConfig, group: int, indices: list[int]) -> list:

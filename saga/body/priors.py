@@ -7,9 +7,9 @@ is the negative log density (differentiable; lower = more natural).
 `joint_limit_loss(body_pose) -> (B,)`: squared excess outside per-bone, per-component
 boxes measured from the same frames (0.5 / 99.5 percentiles widened by 0.15 rad).
 
-Hand joint limits (`HAND_LO`, `HAND_HI`, `hand_limit_loss`): per-bone boxes on the local-bone
-axis-angle components of either hand, which GraspPose-Opt and the grasp synthesizer keep the
-fingers inside.
+Hand joint limits (`hand_angles`, `hand_limit_excess`, `hand_limit_loss`): the one table of human
+finger joint ranges, per bone flexion / abduction / twist (stored with the hand synergy asset), for
+either hand. GraspPose-Opt, the grasp synthesizer, the synergy and the tests all use it.
 
 Hand synergy (`HandSynergy`): grasp-taxonomy preshapes for the right hand, each a (19, 3)
 axis-angle pose (`HAND_BONES['R']`) built by rule from the finger bone axes: in each
@@ -18,8 +18,7 @@ bone's zero-pose frame, flexion turns the bone's direction toward the palm norma
 instead), abduction turns it within the palm plane away from the middle finger, twist
 is about the bone. The synergy basis is the PCA of the preshapes and random convex
 mixtures of them: `.decode(coeffs (B, k)) -> (B, 19, 3)`, `.encode(pose) -> (B, k)`,
-`.preshape(name)`, `mirror_to_left(pose)`; `.limit_loss(pose)` bounds each bone's flexion /
-abduction / twist angle by the ranges stored with the asset.
+`.preshape(name)`, `mirror_to_left(pose)`; `.limit_loss(pose)` is `hand_limit_loss`.
 
 Assets: `saga/assets/pose_prior.npz` and `saga/assets/hand_synergy.npz`, built by tools/make_priors.py:
     python -m tools.make_priors body --data data/mocap     # after `synth data mocap --out data/mocap`
@@ -27,6 +26,7 @@ Assets: `saga/assets/pose_prior.npz` and `saga/assets/hand_synergy.npz`, built b
 """
 from __future__ import annotations
 
+import functools
 import math
 from pathlib import Path
 from typing import Optional
@@ -100,34 +100,36 @@ def joint_limit_loss(body_pose: torch.Tensor, prior: Optional[BodyPosePrior] = N
 
 
 # ----------------------------------------------------------------------------- hand joint limits
-# Box limits for the right/left hand's local-bone axis-angles (radians). Fingers 2-5 flex about
-# +x (measured on Anny: +x moves the tip along the palm normal), the thumb closes about -z.
-def _hand_limits() -> tuple[torch.Tensor, torch.Tensor]:
-    lo = torch.zeros(19, 3)
-    hi = torch.zeros(19, 3)
-    names = HAND_BONES["R"]
-    for i, n in enumerate(names):
-        b = n.split(".")[0]
-        if b.startswith("metacarpal"):
-            lo[i] = torch.tensor([-0.05, -0.05, -0.08]); hi[i] = torch.tensor([0.25, 0.05, 0.08])
-        elif b == "finger1-1":
-            lo[i] = torch.tensor([-0.6, -0.6, -1.0]); hi[i] = torch.tensor([0.8, 0.6, 0.4])
-        elif b.startswith("finger1-"):
-            lo[i] = torch.tensor([-0.3, -0.3, -1.1]); hi[i] = torch.tensor([0.3, 0.3, 0.3])
-        elif b.endswith("-1"):
-            lo[i] = torch.tensor([-0.2, -0.1, -0.3]); hi[i] = torch.tensor([1.6, 0.1, 0.3])
-        else:
-            lo[i] = torch.tensor([-0.1, -0.08, -0.1]); hi[i] = torch.tensor([1.8, 0.08, 0.1])
-    return lo, hi
+# One table for every hand pose: the per-bone flexion / abduction / twist ranges stored in the hand
+# synergy asset (tools/make_priors.py `hand_limits`), applied to the components of each bone's
+# axis-angle on its flexion / abduction / twist axes. The left hand's axes are the right's
+# through the mirror conjugation S (R_L = S R_R S^T with det S = -1, so w_L = -S w_R).
+@functools.lru_cache(maxsize=4)
+def _hand_limit_table(device: str) -> dict:
+    d = _load(HAND_SYNERGY_PATH, "hand synergy")
+    ax = torch.as_tensor(d["axes"], dtype=torch.float32)  # (19, 3, 3) rows flexion / abduction / twist
+    S = torch.as_tensor(d["mirror_S"], dtype=torch.float32)
+    return {"R": ax.to(device), "L": (-ax @ S.transpose(-1, -2)).to(device),
+            "lo": torch.as_tensor(d["lo"], dtype=torch.float32).to(device),
+            "hi": torch.as_tensor(d["hi"], dtype=torch.float32).to(device)}
 
 
-HAND_LO, HAND_HI = _hand_limits()
+def hand_angles(hand: torch.Tensor, side: str = "R") -> torch.Tensor:
+    """(B, 19, 3) axis-angle hand pose (HAND_BONES[side]) -> (B, 19, 3) (flexion, abduction, twist), rad."""
+    t = _hand_limit_table(str(hand.device))
+    return torch.einsum("bjc,jac->bja", hand, t[side].to(hand.dtype))
 
 
-def hand_limit_loss(hand: torch.Tensor) -> torch.Tensor:
-    """(B, 19, 3) -> (B,) squared excess over the finger box limits."""
-    lo, hi = HAND_LO.to(hand), HAND_HI.to(hand)
-    return (torch.relu(lo - hand) + torch.relu(hand - hi)).square().flatten(1).sum(1)
+def hand_limit_excess(hand: torch.Tensor, side: str = "R") -> torch.Tensor:
+    """(B, 19, 3) -> (B, 19, 3) how far (rad) each angle lies outside its range (0 inside)."""
+    t = _hand_limit_table(str(hand.device))
+    a = hand_angles(hand, side)
+    return torch.relu(t["lo"].to(a) - a) + torch.relu(a - t["hi"].to(a))
+
+
+def hand_limit_loss(hand: torch.Tensor, side: str = "R") -> torch.Tensor:
+    """(B, 19, 3) -> (B,) squared excess (rad^2) over the human finger joint ranges."""
+    return hand_limit_excess(hand, side).square().flatten(1).sum(1)
 
 
 # ----------------------------------------------------------------------------- hand synergy
@@ -187,5 +189,5 @@ class HandSynergy(torch.nn.Module):
         return matrix_to_axis_angle(S @ axis_angle_to_matrix(pose) @ S.transpose(-1, -2))
 
     def limit_loss(self, pose: torch.Tensor) -> torch.Tensor:
-        a = self.angles(pose)
-        return (torch.relu(self.lo - a) ** 2 + torch.relu(a - self.hi) ** 2).sum((-1, -2))
+        """(B, 19, 3) right-hand pose -> (B,): `hand_limit_loss` (the one hand limit table)."""
+        return hand_limit_loss(pose, "R")

@@ -9,7 +9,7 @@ alpha_theta} = {15, 15, 100, 200, 0.0005}. Anny is in metres like SMPL-X, so the
 carry over unscaled; alpha_theta multiplies |theta|^2 of Anny's local-bone axis-angles
 (SMPL-X's is on VPoser's latent; the learned body prior of `saga.body.priors` is added with
 `w_prior`). Anny's hands have no learned pose space in place of MANO's PCA: hands are optimized
-as axis-angles inside the box limits of `saga.body.priors.hand_limit_loss`. Unlike the paper, the
+as axis-angles inside the human finger joint ranges of `saga.body.priors.hand_limit_loss`. Unlike the paper, the
 ground and support terms act from stage 1 (our sampled markers are less exact about the feet than GRAB's),
 and a body term (object points inside the rest of the body, `w_colli_body_o`) frees objects that
 sampled markers put inside the torso or the free arm, where the hand-only E_colli sees nothing.
@@ -265,7 +265,7 @@ def grasp_pose_opt(bm: BodyModel, obj: ObjectGeometry, target_markers: torch.Ten
         return (fit(p, out) + terms["cont"] + cfg.w_colli_b * terms["colli_b"] + cfg.w_colli_o * terms["colli_o"]
                 + cfg.w_ground * terms["ground"] + cfg.w_support * terms["support"]
                 + terms["colli_body"]
-                + cfg.w_hand_limit * (hand_limit_loss(p.right_hand) + hand_limit_loss(p.left_hand)))
+                + cfg.w_hand_limit * (hand_limit_loss(p.right_hand, "R") + hand_limit_loss(p.left_hand, "L")))
 
     def full_terms(p, out):
         hand = out["hand"]

@@ -17,6 +17,8 @@ from saga.body.model import HAND_BONES, BodyModel, BodyParams
 
 FINGERS = ("thumb", "index", "middle", "ring", "pinky")
 PARTS = FINGERS + ("palm",)
+# hand segments: the three phalanges of each finger (thumb first, proximal first), then the palm
+SEGMENTS = tuple(f"{f}{k}" for f in FINGERS for k in (1, 2, 3)) + ("palm",)
 
 
 @dataclass
@@ -24,6 +26,7 @@ class GraspParts:
     rhand: torch.Tensor  # (Nh,) right-hand vertex ids (dominant bone: wrist.R, metacarpals, fingers)
     rhand_faces: torch.Tensor  # (Fh, 3) triangles over positions in `rhand`
     part_of: torch.Tensor  # (Nh,) index into PARTS (-1: back of the hand / wrist)
+    segment_of: torch.Tensor  # (Nh,) index into SEGMENTS (-1: back of the hand / wrist)
     palmar: torch.Tensor  # (Nh,) bool: on the gripping side (palm, finger pads, thumb pad)
     tips: torch.Tensor  # (5,) fingertip vertex ids (thumb..pinky)
     palm_centre: int  # vertex id at the centre of the palm
@@ -90,6 +93,11 @@ def _parts_cpu() -> GraspParts:
         part[np.isin(dom[rh], ids)] = fi
     mc = [bone(f"metacarpal{k}.R") for k in (1, 2, 3, 4)]
     part[np.isin(dom[rh], mc)] = 5
+    seg = -np.ones(len(rh), dtype=np.int64)
+    for fi, f in enumerate(range(1, 6)):
+        for k in (1, 2, 3):
+            seg[dom[rh] == bone(f"finger{f}-{k}.R")] = 3 * fi + k - 1
+    seg[part == 5] = 15
     palmar = N[rh] @ n_palm > 0.35
     # thumb pad faces the index finger rather than the palm normal
     thumb = part == 0
@@ -122,6 +130,7 @@ def _parts_cpu() -> GraspParts:
     markers, groups = _markers()
     return GraspParts(
         rhand=torch.from_numpy(rh), rhand_faces=torch.from_numpy(rh_faces), part_of=torch.from_numpy(part),
+        segment_of=torch.from_numpy(seg),
         palmar=torch.from_numpy(palmar), tips=torch.tensor(tips), palm_centre=palm_centre,
         feet=torch.from_numpy(feet), soles=torch.from_numpy(soles), sole_side=torch.from_numpy(side),
         body=torch.from_numpy(body), markers=torch.from_numpy(markers), marker_groups=tuple(groups),
@@ -139,3 +148,20 @@ def _markers() -> tuple[np.ndarray, list[str]]:
 
 def grasp_parts(device="cpu") -> GraspParts:
     return _parts_cpu().to(device)
+
+
+def hand_edge_stretch(bm: BodyModel, right_hand: torch.Tensor) -> torch.Tensor:
+    """Worst stretch of the right hand's mesh: max over its edges of |l / l_rest - 1|, with l the
+    edge length under the pose and l_rest under the rest pose (default body shape, the rest of the
+    body at rest). right_hand (B, 19, 3) -> (B,). Torn or stretched skin in a close-up reads high."""
+    parts = grasp_parts(right_hand.device)
+    f = parts.rhand_faces
+    e = torch.cat([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])  # (E, 2) positions in rhand
+    B = right_hand.shape[0]
+    with torch.no_grad():
+        v = bm(BodyParams.zeros(B, device=right_hand.device).replace(right_hand=right_hand),
+               vertex_ids=parts.rhand).vertices
+        v0 = bm(BodyParams.zeros(1, device=right_hand.device), vertex_ids=parts.rhand).vertices
+    length = (v[:, e[:, 0]] - v[:, e[:, 1]]).norm(dim=-1)
+    rest = (v0[:, e[:, 0]] - v0[:, e[:, 1]]).norm(dim=-1).clamp(min=1e-6)
+    return (length / rest - 1.0).abs().max(1).values

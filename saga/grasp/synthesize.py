@@ -1,23 +1,24 @@
 """Bootstrap whole-body grasp synthesizer (no learned grasp model).
 
 Per candidate (B candidates of one object optimize together):
-1. grasp choice: an object surface point p (outward normal n) and the opposite surface
-   point q = p - w n (w = local thickness, a ray cast). The thumb goes on p, the
-   fingers on q; candidates a right hand can span have w <= 9 cm. Thin parts (w < 3 cm:
-   handles, rims) are preferred (weight ~ exp(-w / 4 cm)) and get a precision grasp
-   (palm 2.5 cm off the surface), thick parts a power grasp (palm on the surface).
-   The approach a (palm normal) is a random direction perpendicular to n, never from
-   below; its angle about n is the wrist roll.
-2. hand placement: the preshaped right hand's frame (palm normal, finger direction),
-   measured once on Anny, is rotated onto (a, -n) and put so that the palm centre sits
-   at the surface along -a from the midpoint of p and q. That wrist pose is the target.
+1. grasp choice: a grasp type from the object's shape (`grasp_plans`, `saga.grasp.shape`; the
+   types are listed at GRASP_TYPES): a wrap of a handle, else a rim grasp of a flat object, a
+   precision grasp of a small one, a wrap of an elongated part near the middle, a span (thumb on
+   one face, fingers on the opposite one, w <= 9 cm). A wrap puts the palm on the part facing its
+   section centre with the knuckle line along the wrap axis; the other types map the hand's
+   thumb-to-finger-pads axis onto -n at a surface point p (thumb on p, fingers on q = p - w n)
+   and the palm normal onto a random direction a perpendicular to n, never from below.
+2. hand placement: the preshaped right hand's frame, measured once on Anny (`_hand_frame`), is
+   rotated onto those directions and put so that the palm centre sits at its target. That
+   wrist pose is the target.
 3. whole-body IK (Adam): root, body pose with the wrist target, soles on z = 0, the
    centre of mass over the feet, no body-object / body-support penetration, a posture
    prior (L2 + limits + the learned prior of `saga.body.priors`).
 4. finger closing: hand pose (and the body, anchored) with GraspPose-Opt's collision
-   terms plus hand-contact terms: every finger in the grasp type's set and (power) the
-   palm pull their nearest pad vertex onto the surface, palmar vertices within 2 cm are
-   attracted, hand vertices inside the object and object points inside the hand pushed out.
+   terms plus hand-contact terms: every phalanx of the type's fingers (and for wrap and span
+   the palm) pulls its nearest palmar vertex onto the surface and SQUEEZE into it, palmar
+   vertices within 2 cm are attracted, hand vertices inside the object and object points inside
+   the hand pushed out, the finger joints kept inside the human ranges.
 Diversity: grasp point, approach/roll, stance yaw and distance, body shape (phenotype),
 placement (height, yaw, support).
 """
@@ -35,7 +36,8 @@ from saga.body.priors import hand_limit_loss
 from saga.body.rotations import matrix_to_rot6d, rot6d_to_matrix
 from saga.grasp import losses as L
 from saga.grasp.optimize import Evaluator, body_limit_loss, run_stage, _body_prior
-from saga.grasp.parts import PARTS, grasp_parts
+from saga.grasp.parts import SEGMENTS, grasp_parts
+from saga.grasp.shape import ObjectShape, analyze_shape
 from saga.geometry import SDFGrid
 from saga.objgeom import ObjectGeometry
 
@@ -57,14 +59,18 @@ class SynthConfig:
     ik_lr: float = 0.02
     close_steps: int = 140
     close_lr: float = 0.015
-    max_thickness: float = 0.09  # m, widest span for a right hand
-    min_thickness: float = 0.003  # m: a plate or lid rim (4-6 mm) is still pinchable
-    precision_below: float = 0.03  # m, thinner parts get precision grasps
     patience: int = 80
     # closing stage: keep the wrist where the IK put it, and pull each required pad onto the
     # surface with a linear term (the squared one fades near contact and left pads 1-3 cm off)
-    close_wrist_weight: float = 100.0
+    close_wrist_weight: float = 400.0
+    # wrist orientation (squared Frobenius distance to the target rotation): a wrap or an opposition
+    # only grips when the palm faces the part as planned
+    wrist_rot_weight: float = 20.0
+    wrist_pos_weight: float = 600.0  # IK: wrist position error (m)
+    other_type_rate: float = 0.25  # candidates drawn without the object's preferred grasp type
     part_gap_weight: float = 800.0
+    # the finger joints stay inside the human ranges (saga.body.priors.hand_limit_loss, rad^2)
+    hand_limit_weight: float = 1000.0
     # after the grasp the neck and head alone turn the face towards the object (an egocentric camera
     # sees what is grasped; the arm chain does not move): a hinge on the angle between the face
     # direction and the eyes-to-object line, free inside the cone
@@ -90,6 +96,7 @@ class GraspObject:
     thickness: np.ndarray  # (O,) inward ray length to the opposite surface, m (inf: none)
     sdf: SDFGrid
     height_offset: float
+    shape: ObjectShape  # principal extents, wrap sites, handles (saga.grasp.shape)
 
 
 def prepare_object(obj, device="cpu") -> GraspObject:
@@ -113,33 +120,8 @@ def prepare_object(obj, device="cpu") -> GraspObject:
     # 3.8 mm on a plate, coarser than its 4 mm rim, and let fingers through undetected
     sdf = SDFGrid.from_mesh(obj.vertices, obj.faces, device=device)
     return GraspObject(obj.id, np.asarray(obj.vertices, np.float32), np.asarray(obj.faces), pts.astype(np.float32),
-                       nrm.astype(np.float32), thick.astype(np.float32), sdf, float(obj.height_offset))
-
-
-@functools.lru_cache(maxsize=2)
-def _hand_frame(device: str):
-    """Preshapes and the right hand's frame in wrist-bone coordinates (measured on Anny)."""
-    bm = BodyModel(device) if device != "cpu" else _bm_cpu()
-    parts = grasp_parts(device)
-    out = {}
-    for kind, pre in PRESHAPES.items():
-        p = BodyParams.zeros(1, device=device)
-        p.right_hand = pre.to(device)[None].clone()
-        with torch.no_grad():
-            o = bm(p, vertex_ids=parts.rhand)
-        W = o.bone_poses[0, bm.joint_index("wrist.R")]
-        Rw, tw = W[:3, :3], W[:3, 3]
-        loc = lambda x: Rw.T @ (x - tw)  # noqa: E731
-        v = o.vertices[0]
-        pos = {int(g): i for i, g in enumerate(parts.rhand.tolist())}
-        palm = v[pos[parts.palm_centre]]
-        n_h = Rw.T @ torch.as_tensor(parts.palm_normal, dtype=v.dtype, device=device)
-        knuckle = o.joints[0, bm.joint_index("finger3-1.R")]
-        f_h = loc(knuckle) - loc(o.joints[0, bm.joint_index("wrist.R")])
-        f_h = f_h - (f_h @ n_h) * n_h
-        f_h = f_h / f_h.norm()
-        out[kind] = dict(palm=loc(palm), n=n_h, f=f_h)
-    return out
+                       nrm.astype(np.float32), thick.astype(np.float32), sdf, float(obj.height_offset),
+                       analyze_shape(pts, nrm))
 
 
 @functools.lru_cache(maxsize=1)
@@ -149,24 +131,83 @@ def _bm_cpu():
     return default_body("cpu")
 
 
-def _preshape(flex1, flex2, flex3, thumb) -> torch.Tensor:
-    h = torch.zeros(19, 3)
-    names = HAND_BONES["R"]
-    for f in (2, 3, 4, 5):
-        for k, v in zip((1, 2, 3), (flex1, flex2, flex3)):
-            h[names.index(f"finger{f}-{k}.R"), 0] = v
-    h[names.index("finger1-1.R")] = torch.tensor(thumb)
-    return h
-
-
-PRESHAPES = {
-    "open": _preshape(0.0, 0.05, 0.05, (0.0, 0.0, 0.0)),
-    "power": _preshape(0.25, 0.3, 0.2, (0.3, 0.0, -0.4)),
-    "precision": _preshape(0.35, 0.4, 0.3, (0.3, 0.0, -0.5)),
+# grasp types (meta.json "grasp_type"):
+#   wrap       power wrap around a cylinder, handle or grip: palm on the part, fingers closed around
+#              its axis, the thumb around the other side
+#   precision  fingertips of a small object: thumb pad opposing the index and middle pads
+#   rim        thin flat objects (plates, lids): thumb on the top face near the edge, the index and
+#              middle fingers under it, the palm outside the rim
+#   span       boxes and other parts a hand spans: thumb on one face, fingers on the opposite face,
+#              the palm against the face between them
+GRASP_TYPES = ("wrap", "precision", "rim", "span")
+_PRESHAPE = {"wrap": "power", "precision": "tripod", "rim": "pinch", "span": "lateral"}  # HandSynergy preshapes
+_CLOSURES = np.linspace(0.0, 1.0, 11)  # fractions of the way from the open hand to the preshape
+_WRAP_CLOSURE = 0.3  # a wrap starts 30% closed; the contact terms close it around the part
+# palm clearance from the surface (m) and the furthest the palm may sit from the contact line (m)
+_CLEARANCE = {"wrap": 0.004, "precision": 0.025, "rim": 0.015, "span": 0.004}
+_MAX_EXIT = {"precision": 0.05, "rim": 0.03, "span": 0.07}
+# which hand segments (saga.grasp.parts.SEGMENTS: thumb1-3, index1-3, middle1-3, ring1-3, pinky1-3, palm)
+# are pulled onto the surface, per grasp type
+_SEG_W = {
+    "wrap": [0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, .5, .5, .5, 1],
+    "precision": [0, 0, 1, 0, 0, 1, 0, 0, 1, 0, 0, .3, 0, 0, 0, 0],
+    "rim": [0, .5, 1, 0, 1, 1, 0, 1, 1, 0, .5, .5, 0, 0, 0, 0],
+    "span": [0, 1, 1, 0, 1, 1, 0, 1, 1, 0, 1, 1, 0, .5, .5, .5],
 }
-# which parts must touch, per grasp type: thumb, index, middle, ring, pinky, palm
-_PART_W = {"power": torch.tensor([1.0, 1.0, 1.0, 0.6, 0.4, 1.0]),
-           "precision": torch.tensor([1.0, 1.0, 1.0, 0.3, 0.0, 0.0])}
+SQUEEZE = 0.0005  # m: pulled segments are drawn this far into the surface (the hand grips)
+
+
+def hand_preshape(kind: str, closure: float, device="cpu") -> torch.Tensor:
+    """(19, 3) right-hand pose `closure` of the way from the open hand to the type's preshape."""
+    syn = _synergy(str(device))
+    o, p = syn.preshape("open"), syn.preshape(_PRESHAPE[kind])
+    return o + float(closure) * (p - o)
+
+
+@functools.lru_cache(maxsize=2)
+def _synergy(device: str):
+    from saga.body.priors import HandSynergy
+
+    return HandSynergy.load(device=device)
+
+
+@functools.lru_cache(maxsize=2)
+def _hand_frame(device: str):
+    """Per grasp type, per closure in _CLOSURES: the right hand's frame in wrist-bone coordinates
+    (measured on Anny): palm centre, palm normal n, finger direction f, s = n x f, the opposition
+    axis o (thumb pad -> the type's finger pads), their gap (m) and thumb_side (+1 when the thumb
+    lies on the +s side)."""
+    bm = BodyModel(device) if device != "cpu" else _bm_cpu()
+    parts = grasp_parts(device)
+    pos = {int(g): i for i, g in enumerate(parts.rhand.tolist())}
+    tip_pos = [pos[int(t)] for t in parts.tips.tolist()]
+    out = {}
+    for kind in GRASP_TYPES:
+        fingers = [1, 2] if kind in ("precision", "rim") else [1, 2, 3]
+        rows = []
+        for c in _CLOSURES:
+            p = BodyParams.zeros(1, device=device)
+            p.right_hand = hand_preshape(kind, c, device)[None].clone()
+            with torch.no_grad():
+                o = bm(p, vertex_ids=parts.rhand)
+            W = o.bone_poses[0, bm.joint_index("wrist.R")]
+            Rw, tw = W[:3, :3], W[:3, 3]
+            loc = lambda x: Rw.T @ (x - tw)  # noqa: E731
+            v = o.vertices[0]
+            palm = v[pos[parts.palm_centre]]
+            n_h = Rw.T @ torch.as_tensor(parts.palm_normal, dtype=v.dtype, device=device)
+            knuckle = o.joints[0, bm.joint_index("finger3-1.R")]
+            f_h = loc(knuckle) - loc(o.joints[0, bm.joint_index("wrist.R")])
+            f_h = f_h - (f_h @ n_h) * n_h
+            f_h = f_h / f_h.norm()
+            s_h = torch.linalg.cross(n_h, f_h)
+            thumb, pads = loc(v[tip_pos[0]]), torch.stack([loc(v[tip_pos[k]]) for k in fingers]).mean(0)
+            o_h = pads - thumb
+            side = loc(o.joints[0, bm.joint_index("finger1-2.R")]) - loc(knuckle)
+            rows.append(dict(palm=loc(palm), n=n_h, f=f_h, s=s_h, o=o_h / o_h.norm(), gap=float(o_h.norm()),
+                             thumb_side=1.0 if float(side @ s_h) > 0 else -1.0, closure=float(c)))
+        out[kind] = rows
+    return out
 
 
 def _rand_perp(n: np.ndarray, rng) -> np.ndarray:
@@ -188,8 +229,8 @@ def _ray_extent(sdf: SDFGrid, start: np.ndarray, direction: np.ndarray, max_d: f
 
 @dataclass
 class Candidate:
-    kind: str
-    point: int  # index of p in the object's points
+    kind: str  # one of GRASP_TYPES
+    point: int  # index of the contact point p in the object's points
     thickness: float
     wrist_R: np.ndarray  # (3, 3) world
     wrist_t: np.ndarray  # (3,)
@@ -197,6 +238,137 @@ class Candidate:
     approach: np.ndarray  # (3,) palm normal a (world)
     root_xy: np.ndarray  # (2,)
     yaw: float  # body facing angle (radians; 0 = Anny's -y)
+    closure: float = 0.0  # the hand's start closure (see hand_preshape)
+
+
+def grasp_plans(gobj: GraspObject) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """The object's grasp types in order of preference, each with its sites and their weights:
+    [(kind, point ids (S,), probabilities (S,))]. A handle or grip is wrapped first; then a flat
+    object gets rim grasps, a small one precision grasps, an elongated one a wrap near its middle;
+    spans and precision grasps of thin parts are the fallbacks."""
+    sh, w = gobj.shape, gobj.thickness
+    dist = np.linalg.norm(sh.cut_centre - sh.centre, axis=1)
+    plans = []
+    if sh.handle.any():
+        plans.append(("wrap", sh.handle, np.exp(-dist / 0.08)))
+    if sh.flat:
+        P = gobj.points.astype(np.float64) - sh.centre
+        radial = np.linalg.norm(P - np.outer(P @ sh.axes[2], sh.axes[2]), axis=1)
+        rim = (radial > 0.85 * radial.max()) & (w <= 0.03) & (w >= 0.002)
+        plans.append(("rim", rim, np.ones(len(w))))
+    if sh.small:
+        plans.append(("precision", (w <= 0.075) & (w >= 0.004), np.ones(len(w))))
+    if sh.wrap.any():
+        plans.append(("wrap", sh.wrap, np.exp(-dist / 0.05)))
+    cdist = np.linalg.norm(gobj.points - sh.centre, axis=1)
+    plans.append(("span", (w <= 0.09) & (w >= 0.01), np.exp(-cdist / 0.08)))
+    plans.append(("precision", (w <= 0.06) & (w >= 0.003), np.exp(-np.minimum(w, 1.0) / 0.04)))
+    out = []
+    for kind, mask, wt in plans:
+        if kind == "wrap":  # sites index the shape's sites
+            ids, pr = np.arange(len(sh.sites))[mask], wt[mask]
+        else:
+            ids, pr = np.nonzero(mask)[0], wt[mask]
+        if len(ids):
+            out.append((kind, ids, pr / pr.sum()))
+    return out
+
+
+def _reachable(wp: np.ndarray, support_top: Optional[float], support_box: Optional[np.ndarray]) -> np.ndarray:
+    """(K, 3) world points -> (K,) bool: a hand can get to them (2 cm above the support, or over
+    its edge: points that overhang it by 1 cm are reachable from below too)."""
+    if support_top is None:
+        return np.ones(len(wp), bool)
+    ok = wp[:, 2] > support_top + 0.02
+    if support_box is not None:
+        lo, hi = np.asarray(support_box)[0, :2] - 0.01, np.asarray(support_box)[1, :2] + 0.01
+        ok |= ((wp[:, :2] < lo) | (wp[:, :2] > hi)).any(1)
+    return ok
+
+
+def _wrist_from(H: np.ndarray, G: np.ndarray, palm_world: np.ndarray, palm_h: np.ndarray):
+    """Hand-frame columns H (3, 3) onto world columns G (3, 3), the palm centre onto palm_world."""
+    Rw = G @ H.T
+    return Rw, palm_world - Rw @ palm_h
+
+
+def _np(x) -> np.ndarray:
+    return x.cpu().numpy().astype(np.float64)
+
+
+def _try_wrap(gobj, R, t, site: int, rng, frames, support_top, support_box):
+    """A wrap at shape site `site`: palm on the part facing its section centre, the knuckle line
+    along the wrap axis (thumb side up when the axis stands), fingers around. -> (kind, i, Rw, tw, palm, a, closure) or None."""
+    sh = gobj.shape
+    i = int(sh.sites[site])
+    d_c = sh.axis[site]
+    p_c = gobj.points[i].astype(np.float64)
+    r_c = p_c - sh.cut_centre[site]
+    r_c -= (r_c @ d_c) * d_c
+    if np.linalg.norm(r_c) < 1e-4:
+        return None
+    r_c /= np.linalg.norm(r_c)
+    if gobj.normals[i] @ r_c < 0.8:  # an edge or an end cap, not the part's side
+        return None
+    # the palm's width: the part goes on along its axis on both sides of p
+    k = min(0.025, max(0.01, float(sh.width[site])))
+    probe = p_c - 0.3 * sh.width[site] * r_c + np.outer([-k, k], d_c)
+    inside = gobj.sdf.query(torch.as_tensor(probe, dtype=torch.float32, device=gobj.sdf.lo.device)[None])[0]
+    if bool((inside > 0).any()):
+        return None
+    if not _reachable(gobj.points[sh.cuts[site]] @ R.T + t, support_top, support_box).all():
+        return None  # the fingers close around the whole section
+    a = R @ -r_c
+    if a[2] > 0.25:  # palm facing up: the hand would come from below
+        return None
+    fr = min(frames["wrap"], key=lambda r: abs(r["closure"] - _WRAP_CLOSURE))
+    d = R @ d_c
+    sign = rng.choice([-1.0, 1.0]) if abs(d[2]) < 0.5 else np.sign(d[2]) * fr["thumb_side"]
+    l = sign * d  # world direction of the hand's s axis
+    H = np.stack([_np(fr["n"]), _np(fr["s"]), np.cross(_np(fr["n"]), _np(fr["s"]))], 1)
+    G = np.stack([a, l, np.cross(a, l)], 1)
+    palm = R @ (p_c + _CLEARANCE["wrap"] * r_c) + t
+    Rw, tw = _wrist_from(H, G, palm, _np(fr["palm"]))
+    if (Rw @ _np(fr["f"]))[2] > 0.6:  # fingers pointing up: an underhand grasp
+        return None
+    return "wrap", i, Rw, tw, palm, a, fr["closure"]
+
+
+def _try_oppose(kind, gobj, R, t, i: int, rng, frames, support_top, support_box):
+    """Thumb on p (point i), the type's finger pads on the opposite surface q = p - w n, the palm
+    beside them facing along a (perpendicular to n). -> as _try_wrap or None."""
+    w = float(gobj.thickness[i])
+    n_c = gobj.normals[i].astype(np.float64)
+    p_c = gobj.points[i].astype(np.float64)
+    if kind == "rim" and (R @ n_c)[2] < 0.5:  # the thumb on the top face
+        return None
+    q_c = p_c - w * n_c
+    if not _reachable(np.stack([p_c, q_c]) @ R.T + t, support_top, support_box).all():
+        return None
+    a_c = _rand_perp(n_c, rng)
+    a = R @ a_c
+    if a[2] > 0.25:
+        return None
+    g = R @ -n_c  # thumb -> fingers
+    if g[2] > 0.6:
+        return None
+    mid_c = 0.5 * (p_c + q_c)
+    e = _ray_extent(gobj.sdf, mid_c, -a_c)
+    if e > _MAX_EXIT[kind]:
+        return None
+    rows = frames[kind]
+    opened = [r for r in rows if r["gap"] >= w + 0.015]
+    fr = opened[-1] if opened else rows[0]  # the most closed start whose pads clear the part
+    n_h, o_h = _np(fr["n"]), _np(fr["o"])
+    n_h = n_h - (n_h @ o_h) * o_h
+    n_h /= np.linalg.norm(n_h)
+    H = np.stack([n_h, o_h, np.cross(n_h, o_h)], 1)
+    G = np.stack([a, g, np.cross(a, g)], 1)
+    palm = R @ (mid_c - (e + _CLEARANCE[kind]) * a_c) + t
+    Rw, tw = _wrist_from(H, G, palm, _np(fr["palm"]))
+    if (Rw @ _np(fr["f"]))[2] > 0.6:
+        return None
+    return kind, i, Rw, tw, palm, a, fr["closure"]
 
 
 def sample_candidate(gobj: GraspObject, pose: np.ndarray, support_top: Optional[float], rng, cfg: SynthConfig,
@@ -204,67 +376,48 @@ def sample_candidate(gobj: GraspObject, pose: np.ndarray, support_top: Optional[
                      stand_near: Optional[np.ndarray] = None) -> Optional[Candidate]:
     """One grasp candidate for the object at `pose` (4, 4), or None if none passes the checks.
 
+    The grasp types of `grasp_plans` are tried in order, `tries` draws each (with probability
+    cfg.other_type_rate the preferred type is left out, so a batch also holds other types for the
+    quality filter to choose from).
     support_box (2, 3) world AABB: points that overhang it by 1 cm are reachable from below too.
     stand_near (2,) world xy (the motion's start): a stance on that side of the object is drawn
     when one exists within `tries` (else the first one found on the other side)."""
-    R, t = pose[:3, :3], pose[:3, 3]
-    w = gobj.thickness
-    ok = (w >= cfg.min_thickness) & (w <= cfg.max_thickness)
-    if support_top is not None:
-        wp = gobj.points @ R.T + t
-        reach = wp[:, 2] > support_top + 0.02  # the fingers cannot get under the object...
-        if support_box is not None:  # ...except where it overhangs the support (a plate's rim)
-            lo, hi = np.asarray(support_box)[0, :2] - 0.01, np.asarray(support_box)[1, :2] + 0.01
-            reach |= ((wp[:, :2] < lo) | (wp[:, :2] > hi)).any(1)
-        ok &= reach
-    if not ok.any():
-        return None
-    prob = np.where(ok, np.exp(-np.minimum(w, 1.0) / 0.04), 0.0)
-    prob /= prob.sum()
+    R, t = pose[:3, :3].astype(np.float64), pose[:3, 3].astype(np.float64)
     fallback = None
-    for _ in range(tries):
-        i = int(rng.choice(len(w), p=prob))
-        n_c = gobj.normals[i].astype(np.float64)
-        p_c = gobj.points[i].astype(np.float64)
-        kind = "precision" if w[i] < cfg.precision_below else "power"
-        a_c = _rand_perp(n_c, rng)
-        a = R @ a_c
-        if a[2] > 0.25:  # approach from below
-            continue
-        g = R @ -n_c  # thumb -> fingers
-        if g[2] > 0.6:  # fingers pointing up: an underhand grasp the arm cannot reach on a support
-            continue
-        mid_c = p_c - 0.5 * w[i] * n_c
-        e = _ray_extent(gobj.sdf, mid_c, -a_c)
-        if e > 0.07:
-            continue
-        clearance = 0.004 if kind == "power" else 0.025
-        palm = R @ (mid_c - (e + clearance) * a_c) + t
-        fr = frames[kind]
-        H = torch.stack([fr["n"], fr["f"], torch.linalg.cross(fr["n"], fr["f"])], 1).cpu().numpy().astype(np.float64)
-        G = np.stack([a, g, np.cross(a, g)], 1)
-        Rw = G @ H.T
-        tw = palm - Rw @ fr["palm"].cpu().numpy()
-        if not (0.35 < tw[2] < 1.65):
-            continue
-        # stance: the body stands behind the forearm (along -fingers), facing the hand
-        hx = -(g[:2] + 0.6 * a[:2])
-        if np.linalg.norm(hx) < 0.2:
-            ang = rng.uniform(0, 2 * np.pi)
-            hx = np.array([np.cos(ang), np.sin(ang)])
-        hx /= np.linalg.norm(hx)
-        facing = -hx  # body faces toward the hand
-        facing = _rot2(rng.uniform(-0.35, 0.35)) @ facing
-        yaw = float(np.arctan2(facing[0], -facing[1]))  # Anny's rest facing is -y
-        # right shoulder ~0.18 m to the body's right of the root; reach ~0.45-0.6 m horizontally
-        right = np.array([-facing[1], facing[0]]) * -1.0  # body's right: facing rotated -90 deg
-        reach = rng.uniform(0.35, 0.55)
-        root_xy = tw[:2] - facing * reach - right * 0.17
-        c = Candidate(kind, i, float(w[i]), Rw, tw, palm, a, root_xy, yaw)
-        if stand_near is not None and (root_xy - t[:2]) @ (np.asarray(stand_near, np.float64)[:2] - t[:2]) <= 0:
-            fallback = fallback or c
-            continue
-        return c
+    plans = grasp_plans(gobj)
+    if len(plans) > 1 and rng.uniform() < cfg.other_type_rate:  # a batch's candidates are not all of one type
+        plans = plans[1:]
+    for kind, ids, prob in plans:
+        for _ in range(tries):
+            j = int(ids[rng.choice(len(ids), p=prob)])
+            if kind == "wrap":
+                r = _try_wrap(gobj, R, t, j, rng, frames, support_top, support_box)
+            else:
+                r = _try_oppose(kind, gobj, R, t, j, rng, frames, support_top, support_box)
+            if r is None:
+                continue
+            kind_, i, Rw, tw, palm, a, closure = r
+            if not (0.35 < tw[2] < 1.65):
+                continue
+            g = Rw @ _np(frames[kind_][0]["f"])  # finger direction
+            # stance: the body stands behind the forearm (along -fingers), facing the hand
+            hx = -(g[:2] + 0.6 * a[:2])
+            if np.linalg.norm(hx) < 0.2:
+                ang = rng.uniform(0, 2 * np.pi)
+                hx = np.array([np.cos(ang), np.sin(ang)])
+            hx /= np.linalg.norm(hx)
+            facing = _rot2(rng.uniform(-0.35, 0.35)) @ -hx  # body faces toward the hand
+            yaw = float(np.arctan2(facing[0], -facing[1]))  # Anny's rest facing is -y
+            # right shoulder ~0.18 m to the body's right of the root; reach ~0.45-0.6 m horizontally
+            right = np.array([-facing[1], facing[0]]) * -1.0  # body's right: facing rotated -90 deg
+            root_xy = tw[:2] - facing * rng.uniform(0.35, 0.55) - right * 0.17
+            c = Candidate(kind_, i, float(gobj.thickness[i]), Rw, tw, palm, a, root_xy, yaw, closure)
+            if stand_near is not None and (root_xy - t[:2]) @ (np.asarray(stand_near, np.float64)[:2] - t[:2]) <= 0:
+                fallback = fallback or c
+                continue
+            return c
+        if fallback is not None:
+            return fallback
     return fallback
 
 
@@ -364,7 +517,7 @@ def synthesize_batch(bm: BodyModel, gobj: GraspObject, poses: np.ndarray, suppor
     Rw_t = torch.eye(3, device=dev).repeat(B, 1, 1)
     tw_t = torch.zeros(B, 3, device=dev)
     hand0 = torch.zeros(B, 19, 3, device=dev)
-    part_w = torch.zeros(B, len(PARTS), device=dev)
+    part_w = torch.zeros(B, len(SEGMENTS), device=dev)
     for b, c in enumerate(cands):
         if c is None:
             continue
@@ -373,11 +526,11 @@ def synthesize_batch(bm: BodyModel, gobj: GraspObject, poses: np.ndarray, suppor
         init.transl[b] = torch.tensor([c.root_xy[0], c.root_xy[1], float(h0[b])], device=dev)
         Rw_t[b] = torch.as_tensor(c.wrist_R, dtype=torch.float32, device=dev)
         tw_t[b] = torch.as_tensor(c.wrist_t, dtype=torch.float32, device=dev)
-        hand0[b] = PRESHAPES[c.kind].to(dev)
+        hand0[b] = hand_preshape(c.kind, c.closure, dev)
         # IK targets the wrist 2 cm back along -a; the closing stage moves it in
         tw_t[b] -= 0.02 * torch.as_tensor(c.approach, dtype=torch.float32, device=dev)
-        part_w[b] = _PART_W[c.kind].to(dev)
-    init.right_hand = PRESHAPES["open"].to(dev).expand(B, 19, 3).clone()
+        part_w[b] = torch.tensor(_SEG_W[c.kind], device=dev)
+    init.right_hand = hand_preshape("wrap", 0.0, dev).expand(B, 19, 3).clone()
     # a rough arm start: raise the right upper arm forward so Adam starts near the target
     wrist_j = bm.joint_index("wrist.R")
     prior = _body_prior(dev)
@@ -390,7 +543,7 @@ def synthesize_batch(bm: BodyModel, gobj: GraspObject, poses: np.ndarray, suppor
     ev = Evaluator(bm, parts, {"hand": hand_ids, "soles": sole_sub, "body": body_sub})
     ev.freeze_shape(phen)
     faces = parts.rhand_faces.to(dev)
-    masks = torch.stack([(parts.part_of.to(dev) == k) & parts.palmar.to(dev) for k in range(len(PARTS))])
+    masks = torch.stack([(parts.segment_of.to(dev) == k) & parts.palmar.to(dev) for k in range(len(SEGMENTS))])
     palmar = parts.palmar.to(dev).float()
 
     def posture(p):
@@ -420,7 +573,7 @@ def synthesize_batch(bm: BodyModel, gobj: GraspObject, poses: np.ndarray, suppor
         out, P = ev(p)
         dp, dr = wrist_err(P)
         sd_hand = geom.query(out["hand"])
-        t = {"common": common(p, out, terms), "wrist_pos": 200.0 * dp, "wrist_rot": 2.0 * dr,
+        t = {"common": common(p, out, terms), "wrist_pos": cfg.wrist_pos_weight * dp, "wrist_rot": cfg.wrist_rot_weight * dr,
              "hand_obj": 20.0 * L.hand_collision_loss(sd_hand, 0.003)}
         if terms is not None:
             terms.update(t)
@@ -447,14 +600,14 @@ def synthesize_batch(bm: BodyModel, gobj: GraspObject, poses: np.ndarray, suppor
         sd = geom.query(hand)
         nrm = L.vertex_normals(hand, faces).detach()
         dp, dr = wrist_err(P)
-        e = common(p, out) + cfg.close_wrist_weight * dp + 0.5 * dr
+        e = common(p, out) + cfg.close_wrist_weight * dp + 0.25 * cfg.wrist_rot_weight * dr
         e = e + 2.0 * (p.body_pose - anchor_body).square().flatten(1).sum(1)
-        e = e + 3000.0 * L.part_contact_loss(sd, masks, part_w)
-        e = e + cfg.part_gap_weight * L.part_gap_loss(sd, masks, part_w)
+        e = e + 3000.0 * L.part_contact_loss(sd + SQUEEZE, masks, part_w)
+        e = e + cfg.part_gap_weight * L.part_gap_loss(sd + SQUEEZE, masks, part_w)
         e = e + 300.0 * L.attraction_loss(sd, palmar[None], radius=0.02)
         e = e + 300.0 * L.hand_collision_loss(sd, 0.0005) + 100.0 * L.object_point_collision_loss(
             near_pts, hand[:, hsub], nrm[:, hsub], 0.0005)
-        e = e + 10.0 * hand_limit_loss(p.right_hand)
+        e = e + cfg.hand_limit_weight * hand_limit_loss(p.right_hand)
         return e
 
     p = run_stage(p, ["right_hand", "body_pose", "transl", "global_orient"], cfg.close_steps, cfg.close_lr, e_close,
