@@ -30,10 +30,13 @@ frame (`hand_barrier_step`) holds where the soft one loses to marker fit and sup
 of stage 2 only (`barrier_from`): on from the first step, its gradient spikes inflate Adam's second
 moments and the feet stop converging (YCB skating 0.019 -> 0.099).
 
-Motion smoothness: instead of the paper's pretrained motion-autoencoder latent we
-use an explicit acceleration prior (squared second differences) on the markers and
-root, plus the paper's hand-vertex velocity term; it needs no extra model and has
-the same effect of damping frame-to-frame jitter (documented in docs/design.md).
+Motion smoothness (added): the free root and body-pose tracks are cubic B-splines over the frames
+with a knot every `knot_spacing` (4) frames (saga.motion.basis), not one free value per frame. Per-frame
+Adam steps left the fitted body trembling at frame rate (pelvis jerk 5x real mocap's, while the infilled
+markers it fits are smooth); as splines the tracks cannot jitter and have 4x fewer parameters. An
+acceleration prior on the markers and root and the paper's hand-vertex velocity term stay (the paper
+smooths through a pretrained motion autoencoder's latent instead). The planted-foot labels keep every
+swing at least `min_swing` frames long (a foot that left and landed in 3 frames snapped).
 """
 from __future__ import annotations
 
@@ -47,6 +50,7 @@ import torch
 from saga.body.model import BodyModel, BodyParams
 from saga.body.rotations import matrix_to_rot6d, rot6d_to_matrix
 from saga.geometry import nearest
+from saga.motion.basis import smooth_basis, spline_track
 from saga.objgeom import ObjectGeometry
 
 
@@ -69,8 +73,10 @@ class MotionOptConfig:
     w_smooth: float = 2000.0  # marker/root acceleration (m^2 per frame^2)
     w_param_smooth: float = 50.0  # body-pose and root-rotation acceleration (rad^2 per frame^2)
     w_hand_smooth: float = 100.0
-    w_skate: float = 300.0
-    w_plant: float = 3000.0  # spread of a planted foot around its stance position (m^2)
+    # the stance terms are 10x weaker than with per-frame freedom: with the spline tracks, stronger ones
+    # held planted feet so still that swings turned short and fast (real feet slide a little: skating 0.019)
+    w_skate: float = 30.0
+    w_plant: float = 300.0  # spread of a planted foot around its stance position (m^2)
     w_ground: float = 1000.0  # 100 let the markers push a heel 4.9 cm through the floor for 3 frames (YCB run)
     # the support (pedestal, table) on every evaluated row: hands, feet and, when there is a support,
     # 750 spread body vertices (MotionFill knows no scene: with the hands and feet only, 43 of 50
@@ -86,19 +92,26 @@ class MotionOptConfig:
     stance_contact: float = 1.0  # weight of the predicted contact probability (p - 0.5) in the plant cost
     stance_switch: float = 2.0  # cost of each support change (suppresses one-frame steps)
     stance_reach: float = 0.25  # m the body may carry a planted foot's fitted position before it must step
+    min_swing: int = 10  # frames a foot stays in the air between lift-off and touch-down in the labels
     w_blend: float = 20.0  # pull of the last blend_frames frames towards the grasp pose (rad^2, m^2)
     blend_frames: int = 10
-    w_hand_jump: float = 1.0e4  # hinge on per-frame hand-vertex displacement above max_hand_step
+    # hinge on per-frame hand-vertex displacement above max_hand_step. 1e4 (with 1e6 for the barrier) was
+    # tuned for per-frame tracks; on the spline tracks it tore the arm away from the infill (right-hand
+    # markers 76 cm off on a YCB sequence)
+    w_hand_jump: float = 100.0
     max_hand_step: float = 0.03  # m/frame (a step over 5 cm at 30 fps reads as a jump)
     # a stiff second hinge just below 5 cm: the soft one above trades a rare 5 cm step
     # (a hand rounding the support's corner) against marker fit and support clearance
-    w_hand_barrier: float = 1.0e6
+    w_hand_barrier: float = 1.0e4
     hand_barrier_step: float = 0.045  # m/frame
     barrier_from: float = 0.7  # fraction of stage 2 after which the stiff hinge is on
     colli_sigma: float = 0.001  # tolerated penetration (m)
     palm_radius: float = 0.01
     contact_frames: int = 5
     vertex_stride: int = 3  # hand and toe vertices used by the per-frame terms: every k-th
+    # the free root and body-pose tracks are cubic B-splines with a knot every `knot_spacing` frames
+    # (0: one free value per frame). Frame-rate jitter is then unrepresentable (see smooth_basis)
+    knot_spacing: int = 4
 
     @classmethod
     def fast(cls) -> "MotionOptConfig":
@@ -149,36 +162,48 @@ def _box_smooth(x: torch.Tensor, k: int = 5) -> torch.Tensor:
     return xp.unfold(0, k, 1).mean(-1)
 
 
-def _support_dp(k: np.ndarray, xy: np.ndarray, switch: float, reach: float) -> np.ndarray:
+def _support_dp(k: np.ndarray, xy: np.ndarray, switch: float, reach: float, min_swing: int = 1) -> np.ndarray:
     """Cheapest support sequence: k (T, 2) per-side plant costs, xy (T, 2, 2) fitted foot positions
     -> (T, 2) bool planted.
 
-    States at frame t: L(a), R(a) (single support, the planted foot's stance began at frame a) and
-    LR(a_l, a_r) (double support). L <-> R only through LR; each support change costs `switch`; a
-    planted foot whose fitted position has moved more than `reach` from where its stance began pays
-    REACH_COST per metre beyond, per frame (the body carries it away: it has to step). Exact
-    dynamic programming over the O(T^2) states, O(T^3) in all (0.2 M cells at T = 61).
+    States at frame t: L(a, s) (single support on the left, its stance began at frame a, the right
+    foot lifted at frame s), R(a, s) likewise, and LR(a_l, a_r) (double support). L <-> R only
+    through LR; each support change costs `switch`; a foot touches down only `min_swing` frames or
+    more after it lifted; a planted foot whose fitted position has moved more than `reach` from
+    where its stance began pays REACH_COST per metre beyond, per frame (the body carries it away: it
+    has to step). Exact dynamic programming over the O(T^2) states, O(T^3) in all.
     """
     T = k.shape[0]
     inf = np.inf
-    L = np.full(T, inf); R = np.full(T, inf); LR = np.full((T, T), inf)
-    L[0], R[0], LR[0, 0] = k[0, 0], k[0, 1], k[0, 0] + k[0, 1]
-    chL = np.full((T, T), -1, np.int64); chR = np.full((T, T), -1, np.int64)
-    chLR = np.zeros((T, T, T), np.int8)  # 0 stay, 1 from L (right touched down), 2 from R
+    ms = max(1, int(min_swing))
+    L = np.full((T, T), inf); R = np.full((T, T), inf); LR = np.full((T, T), inf)  # L[a, s], LR[a_l, a_r]
+    L[0, 0], R[0, 0], LR[0, 0] = k[0, 0], k[0, 1], k[0, 0] + k[0, 1]
+    chL = np.full((T, T), -1, np.int64); chR = np.full((T, T), -1, np.int64)  # [t, a]: LR partner when lifted at t
+    chLRl = np.full((T, T), -1, np.int64); chLRr = np.full((T, T), -1, np.int64)  # [t, a]: lift frame s
     for t in range(1, T):
         dL = REACH_COST * np.maximum(np.linalg.norm(xy[t, 0] - xy[:, 0], axis=-1) - reach, 0)  # (T,) per anchor
         dR = REACH_COST * np.maximum(np.linalg.norm(xy[t, 1] - xy[:, 1], axis=-1) - reach, 0)
-        up_r, up_r_arg = LR.min(1) + switch, LR.argmin(1)  # LR(a, .) -> L(a): the right foot lifts
-        up_l, up_l_arg = LR.min(0) + switch, LR.argmin(0)  # LR(., a) -> R(a)
-        nL = np.minimum(L, up_r) + k[t, 0] + dL
-        chL[t] = np.where(L <= up_r, -1, up_r_arg)
-        nR = np.minimum(R, up_l) + k[t, 1] + dR
-        chR[t] = np.where(R <= up_l, -1, up_l_arg)
+        up_r, up_r_arg = LR.min(1) + switch, LR.argmin(1)  # LR(a, .) -> L(a, t): the right foot lifts at t
+        up_l, up_l_arg = LR.min(0) + switch, LR.argmin(0)  # LR(., a) -> R(a, t)
+        # touch-down at t of the foot that lifted at s <= t - ms
+        s_ok = slice(0, max(0, t - ms + 1))
+        Lm = L[:, s_ok]
+        down_r = Lm.min(1) + switch if Lm.shape[1] else np.full(T, inf)  # L(a, s) -> LR(a, t)
+        down_r_arg = Lm.argmin(1) if Lm.shape[1] else np.full(T, -1)
+        Rm = R[:, s_ok]
+        down_l = Rm.min(1) + switch if Rm.shape[1] else np.full(T, inf)  # R(a, s) -> LR(t, a)
+        down_l_arg = Rm.argmin(1) if Rm.shape[1] else np.full(T, -1)
+        nL = L + (k[t, 0] + dL)[:, None]
+        nL[:, t] = up_r + k[t, 0] + dL
+        chL[t] = up_r_arg
+        nR = R + (k[t, 1] + dR)[:, None]
+        nR[:, t] = up_l + k[t, 1] + dR
+        chR[t] = up_l_arg
         nLR = LR.copy()
-        nLR[:, t] = L + switch  # the right foot touches down at t
-        chLR[t, :, t] = 1
-        nLR[t, :] = R + switch  # the left foot touches down at t
-        chLR[t, t, :] = 2
+        nLR[:, t] = down_r
+        chLRr[t] = down_r_arg
+        nLR[t, :] = down_l
+        chLRl[t] = down_l_arg
         nLR[t, t] = inf
         nLR += k[t, 0] + k[t, 1] + dL[:, None] + dR[None, :]
         L, R, LR = nL, nR, nLR
@@ -186,29 +211,28 @@ def _support_dp(k: np.ndarray, xy: np.ndarray, switch: float, reach: float) -> n
     # last would have to be where both put it; where they put it apart, that stance is ruled out
     end_fixed = np.linalg.norm(xy[-1] - xy[0], axis=-1) > FIXED_FOOT_TOL  # (2,)
     if T > 1:
-        L[0] += REACH_COST * end_fixed[0]
-        R[0] += REACH_COST * end_fixed[1]
+        L[0, :] += REACH_COST * end_fixed[0]
+        R[0, :] += REACH_COST * end_fixed[1]
         LR[0, :] += REACH_COST * end_fixed[0]
         LR[:, 0] += REACH_COST * end_fixed[1]
     ends = [L.min(), R.min(), LR.min()]
     kind = int(np.argmin(ends))
-    st = (kind, int(L.argmin())) if kind == 0 else (kind, int(R.argmin())) if kind == 1 else \
-        (2, *np.unravel_index(int(LR.argmin()), LR.shape))
+    st = (kind, *np.unravel_index(int([L, R, LR][kind].argmin()), (T, T)))
     planted = np.zeros((T, 2), bool)
     for t in range(T - 1, -1, -1):
-        kind = st[0]
+        kind, i, j = st
         planted[t] = (kind != 1, kind != 0)
         if t == 0:
             break
-        if kind == 0:
-            ch = chL[t, st[1]]
-            st = (0, st[1]) if ch < 0 else (2, st[1], int(ch))
+        if kind == 0:  # L(a=i, s=j)
+            st = (2, i, int(chL[t, i])) if j == t else st
         elif kind == 1:
-            ch = chR[t, st[1]]
-            st = (1, st[1]) if ch < 0 else (2, int(ch), st[1])
-        else:
-            ch = chLR[t, st[1], st[2]]
-            st = st if ch == 0 else (0, st[1]) if ch == 1 else (1, st[2])
+            st = (2, int(chR[t, i]), i) if j == t else st
+        else:  # LR(i, j)
+            if j == t:
+                st = (0, i, int(chLRr[t, i]))
+            elif i == t:
+                st = (1, j, int(chLRl[t, j]))
     return planted
 
 
@@ -259,7 +283,7 @@ def stance_labels(centroid: torch.Tensor, lowest: torch.Tensor, contact: torch.T
          - cfg.stance_contact * (prob - 0.5))
     k = k.detach().cpu().double().numpy()
     xy = c[..., :2].detach().cpu().double().numpy()  # (T, 2, 2)
-    planted = _support_dp(k, xy, cfg.stance_switch, cfg.stance_reach)
+    planted = _support_dp(k, xy, cfg.stance_switch, cfg.stance_reach, cfg.min_swing)
     planted = torch.as_tensor(planted)
     return planted.to(c.device)
 
@@ -341,13 +365,24 @@ class GraspMotionOpt:
                 v0 = bm(inp.start.to(dev), vertex_ids=eval_ids, shape=shape).vertices
                 support_rows = (obj.support_sdf(v0)[0] >= 0).float()
         free_names = ("transl", "global_orient", "body_pose")
-        free = {n: getattr(init, n)[1:-1].detach().clone().requires_grad_(True) for n in free_names}
         first, last = inp.start.to(dev), inp.end.to(dev)
+        if cfg.knot_spacing > 0:
+            basis = smooth_basis(T, cfg.knot_spacing).to(dev)[1:-1]  # (T-2, K)
+            free = {n: torch.zeros(basis.shape[1], *getattr(init, n).shape[1:], device=dev, requires_grad=True)
+                    for n in free_names}
+
+            def middle(n):
+                return spline_track(getattr(init, n)[1:-1], basis, free[n])
+        else:
+            free = {n: getattr(init, n)[1:-1].detach().clone().requires_grad_(True) for n in free_names}
+
+            def middle(n):
+                return free[n]
 
         def assemble() -> BodyParams:
             d = {}
             for n in BodyParams.__dataclass_fields__:
-                d[n] = torch.cat([getattr(first, n), free[n], getattr(last, n)]) if n in free else getattr(init, n)
+                d[n] = torch.cat([getattr(first, n), middle(n), getattr(last, n)]) if n in free else getattr(init, n)
             return BodyParams(**d)
 
         def acc(x):

@@ -119,7 +119,7 @@ def reference_dataset(path: Path, split: Optional[str] = "val", activities=DEFAU
                       log: Optional[Callable[[str], None]] = None) -> Path:
     """A `synth data mocap` dataset folder for `path`: path itself when it is one, else the clips
     under it of that split and those activities, retargeted once into a cache folder keyed by the
-    clips' names and sizes."""
+    clips' names and sizes and saga.data.retarget.RETARGET_VERSION."""
     path = Path(path)
     if (path / "index.json").is_file():
         return path
@@ -135,7 +135,10 @@ def reference_dataset(path: Path, split: Optional[str] = "val", activities=DEFAU
     if not clips:
         raise FileNotFoundError(f"{path}: no {split or 'any'}-split {'/'.join(activities or ['any'])} clips "
                                 f"(ASF/AMC, BVH or AMP npz), and not a `synth data mocap` dataset (index.json)")
-    key = hashlib.sha1("\n".join(f"{c.clip_id}:{Path(c.path).stat().st_size}" for c in clips).encode()).hexdigest()[:16]
+    from saga.data.retarget import RETARGET_VERSION
+
+    key = hashlib.sha1("\n".join([f"retarget:{RETARGET_VERSION}"] + [f"{c.clip_id}:{Path(c.path).stat().st_size}"
+                                                                    for c in clips]).encode()).hexdigest()[:16]
     out = _cache_root() / "mocap_reference" / key
     if not (out / "index.json").is_file():
         from saga.data.dataset import build_dataset

@@ -236,3 +236,78 @@ def test_motion_opt_keeps_the_body_out_of_the_support():
     params, info = GraspMotionOpt(bm, MotionOptConfig()).run(inp)
     assert "support" in info["losses"]["stage2"][-1]
     assert depth(params) < 0.01
+
+
+def test_smooth_basis_is_zero_at_the_fixed_ends_and_cannot_jitter():
+    import numpy as np
+
+    from saga.motion.basis import smooth_basis
+
+    B = smooth_basis(61, 4)
+    assert B.shape == (61, 18)
+    assert B[0].abs().max() == 0 and B[-1].abs().max() == 0
+    # a slow sine (one period over the 2 s) is represented almost exactly ...
+    t = torch.arange(61, dtype=torch.float64)
+    slow = torch.sin(2 * torch.pi * t / 60)
+    c = torch.linalg.lstsq(B.double(), slow[:, None]).solution
+    assert float(((B.double() @ c).squeeze() - slow).norm() / slow.norm()) < 1e-3
+    # ... while every basis function carries almost no power at frame rate (above 7.5 Hz at 30 fps)
+    F = np.abs(np.fft.rfft(B.double().numpy(), axis=0)) ** 2
+    assert F[15:].sum() / F.sum() < 1e-3
+    free = smooth_basis(61, 4, fixed_ends=False)
+    assert torch.allclose(free.sum(1), torch.ones(61), atol=1e-6)  # a partition of unity
+
+
+def _swings(planted: torch.Tensor, side: int) -> list[int]:
+    """Lengths of the unplanted runs of one side that start and end inside the motion."""
+    out, start = [], None
+    for t, m in enumerate(planted[:, side].tolist()):
+        if not m and start is None:
+            start = t
+        elif m and start is not None:
+            out.append(t - start)
+            start = None
+    return out
+
+
+def test_min_swing_keeps_every_foot_in_the_air_long_enough():
+    """A fit whose right foot darts 20 cm forward in 4 frames gets a 4-5 frame swing from the plain
+    program; with min_swing = 8 the swing lasts 8 frames or more and the support rules still hold."""
+    from dataclasses import replace
+
+    c = _glide(0.0)
+    c[20:, 1, 1] -= torch.tensor(torch.linspace(0.05, 0.2, 4).tolist() + [0.2] * (T - 24))
+    low = torch.full((T, 2), 0.01)
+    p = torch.full((T, 4), 0.5)
+    short = stance_labels(c, low, p, FPS, replace(MotionOptConfig(), min_swing=1))
+    assert 0 < min(_swings(short, 1)) < 8
+    planted = stance_labels(c, low, p, FPS, replace(MotionOptConfig(), min_swing=8))
+    _check_support(planted)
+    swings = _swings(planted, 0) + _swings(planted, 1)
+    assert swings and min(swings) >= 8
+
+
+def test_support_dp_with_min_swing_1_is_the_unconstrained_program():
+    """The min-swing states reduce to the plain support program at min_swing = 1 (one frame in the
+    air is always allowed): brute force over all support sequences of a short motion."""
+    import itertools
+
+    import numpy as np
+
+    from saga.motion_opt import _support_dp
+
+    rng = np.random.default_rng(0)
+    Tn = 7
+    for _ in range(5):
+        k = rng.normal(size=(Tn, 2))
+        xy = np.zeros((Tn, 2, 2))
+        best, arg = np.inf, None
+        for seq in itertools.product(range(3), repeat=Tn):  # 0 L, 1 R, 2 LR
+            pl = np.array([(s != 1, s != 0) for s in seq])
+            if any(seq[t] != seq[t + 1] and 2 not in (seq[t], seq[t + 1]) for t in range(Tn - 1)):
+                continue  # L <-> R only through double support
+            cost = (k * pl).sum() + 2.0 * sum(seq[t] != seq[t + 1] for t in range(Tn - 1))
+            if cost < best:
+                best, arg = cost, pl
+        got = _support_dp(k, xy, 2.0, 0.25, 1)
+        assert np.isclose((k * got).sum() + 2.0 * np.abs(np.diff(got.astype(int), axis=0)).any(1).sum(), best)

@@ -306,3 +306,25 @@ def test_trajfill_sine_modes_keep_the_ends_and_old_configs_load_per_state():
     legacy.pop("traj_basis")
     assert MotionFillConfig.from_dict(legacy).traj_basis == 0
     assert MotionFill(MotionFillConfig.from_dict(legacy)).traj.out.out_features == 4 * (T + 1)
+
+
+def test_blend_ends_meets_the_given_ends_without_a_jump():
+    """The network's own end frames miss the given poses; overwriting them made a jump on the first
+    and last transition. blend_ends meets them exactly and spreads the offset over 20 frames."""
+    import torch
+
+    from saga.motion.motionfill import blend_ends
+
+    T, N = 61, 5
+    t = torch.arange(T, dtype=torch.float32)[None, :, None, None]
+    raw = torch.zeros(1, T, N, 3) + t * torch.tensor([0.0, -0.02, 0.0])  # walking 2 cm per frame
+    m0 = raw[:, 0] + torch.tensor([0.12, 0.0, 0.0])  # the network missed the start by 12 cm
+    mT = raw[:, -1] + torch.tensor([0.0, 0.0, -0.08])  # and the end by 8 cm
+    out = blend_ends(raw, m0, mT)
+    assert torch.equal(out[:, 0], m0) and torch.equal(out[:, -1], mT)
+    pinned = raw.clone()
+    pinned[:, 0], pinned[:, -1] = m0, mT
+    step = lambda x: (x[:, 1:] - x[:, :-1]).norm(dim=-1).max()  # noqa: E731
+    assert step(pinned) > 0.1  # the old way: a 12 cm jump
+    assert step(out) < 0.02 + 0.12 * 1.875 / 20 + 1e-4  # the walk plus the quintic ramp's peak speed
+    assert torch.allclose(out[:, 20:41], raw[:, 20:41])  # the middle is the network's

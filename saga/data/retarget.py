@@ -246,6 +246,12 @@ def drive_cmu_mb(clip: Clip, rig: CmuMbRig, phenotype: torch.Tensor, scale: floa
     return torch.cat(vs), torch.cat(ws)
 
 
+# The refinement's correction is a cubic B-spline with a knot every this many frames (see refine).
+REFINE_KNOT_SPACING = 3
+# Bumped whenever a change alters retargeted motions: caches of retargeted clips key on it.
+RETARGET_VERSION = 2
+
+
 # --- default-rig fit --------------------------------------------------------------
 class DefaultRigFitter:
     """Default-rig BodyParams from cmu_mb-posed meshes (see the module docstring)."""
@@ -348,21 +354,42 @@ class DefaultRigFitter:
                          phenotype=phenotype.to(bm.device).expand(T, 6).clone())
 
     def refine(self, params: BodyParams, targets: torch.Tensor, target_ids: torch.Tensor, steps: int = 40,
-               lr: float = 0.01, lock: Optional[dict] = None) -> BodyParams:
+               lr: float = 0.01, lock: Optional[dict] = None, knot_spacing: int = REFINE_KNOT_SPACING) -> BodyParams:
         """Adam over all frames on the target vertices (T, N, 3) at `target_ids` (N,).
 
+        The correction to `params` is a cubic B-spline over the frames with a knot every `knot_spacing`
+        frames (0: one free value per frame). Free per frame, the refinement added frame-rate jitter to
+        the smooth closed-form fit (an HDM05 pelvis' jerk went from 45 to 152 m/s^3; the source's: 44).
         lock: optional {'ids': (F,) foot vertex ids, 'mask': (T-1, F) float, 'weight': float}: penalizes the
         horizontal motion of those vertices between frames t and t+1 where mask is set (planted source feet).
         """
+        from saga.motion.basis import smooth_basis, spline_track
+
         names = ("transl", "global_orient", "body_pose", "left_hand", "right_hand")
-        p = params.detach().requires_grad_(names)
-        opt = torch.optim.Adam([getattr(p, n) for n in names], lr=lr)
+        T = params.transl.shape[0]
+        if knot_spacing > 0 and T >= 3:
+            basis = smooth_basis(T, knot_spacing, fixed_ends=False).to(self.bm.device)
+            coeffs = {n: torch.zeros(basis.shape[1], *getattr(params, n).shape[1:], device=self.bm.device,
+                                     requires_grad=True) for n in names}
+            base = params.detach()
+
+            def current() -> BodyParams:
+                return base.replace(**{n: spline_track(getattr(base, n), basis, coeffs[n]) for n in names})
+            free = list(coeffs.values())
+        else:
+            p0 = params.detach().requires_grad_(names)
+
+            def current() -> BodyParams:
+                return p0
+            free = [getattr(p0, n) for n in names]
+        opt = torch.optim.Adam(free, lr=lr)
         sched = torch.optim.lr_scheduler.MultiStepLR(opt, [int(steps * 0.6), int(steps * 0.85)], 0.3)
         ids = target_ids.to(self.bm.device)
         vid = ids if lock is None else torch.cat([ids, lock["ids"].to(self.bm.device)])
         shape = self.bm.shape(params.phenotype[:1])
         for _ in range(steps):
             opt.zero_grad()
+            p = current()
             v = self.bm(p, vertex_ids=vid, shape=shape).vertices
             loss = ((v[:, : ids.numel()] - targets) ** 2).sum(-1).mean()
             if lock is not None:
@@ -374,7 +401,8 @@ class DefaultRigFitter:
             loss.backward()
             opt.step()
             sched.step()
-        return p.detach()
+        with torch.no_grad():
+            return current().detach()
 
 
 @dataclass

@@ -190,6 +190,30 @@ def shipped_weights_path() -> Path:
     return Path(__file__).resolve().parents[1] / "weights" / "motionfill.pt"
 
 
+END_BLEND_FRAMES = 20
+
+
+def blend_ends(markers: torch.Tensor, m0: torch.Tensor, mT: torch.Tensor, frames: int = END_BLEND_FRAMES) -> torch.Tensor:
+    """markers (B, T, N, 3) infilled, m0 / mT (B, N, 3) the given first and last frames -> (B, T, N, 3)
+    whose first and last frames are m0 and mT exactly.
+
+    The network's own first and last frames miss the given poses by up to ~13 cm; overwriting them
+    made a jump on the first and last transition. The two offsets are instead faded out over
+    `frames` frames from each end with a minimum-jerk (quintic) ramp, which starts and ends with zero
+    velocity and acceleration: the correction adds no jump and at most 60 * offset / (frames / fps)^3
+    of jerk."""
+    B, T = markers.shape[:2]
+    K = max(1, min(int(frames), T - 1))
+    u = (torch.arange(T, device=markers.device, dtype=markers.dtype) / K).clamp(0, 1)
+    w0 = 1 - u**3 * (10 - 15 * u + 6 * u**2)  # 1 at frame 0, 0 from frame K on
+    w1 = w0.flip(0)  # 1 at the last frame
+    d0 = (m0 - markers[:, 0])[:, None]
+    dT = (mT - markers[:, -1])[:, None]
+    out = markers + w0[None, :, None, None] * d0 + w1[None, :, None, None] * dT
+    out[:, 0], out[:, -1] = m0, mT  # exact (K = T - 1 would otherwise leave the other end's offset term at 0)
+    return out
+
+
 def infill_world(model: MotionFill, bm=None, start=None, end=None, m0: torch.Tensor = None,
                  mT: torch.Tensor = None, T: int = 61, seed: int = 0) -> dict[str, torch.Tensor]:
     """World-frame infilling for the pipeline.
@@ -199,7 +223,7 @@ def infill_world(model: MotionFill, bm=None, start=None, end=None, m0: torch.Ten
     ground, y the start facing, x left -> right) is taken from the start markers' hips, as in training
     (`bm`, `start`, `end` are accepted for the pipeline's signature; the markers carry all that is
     needed). A T different from the model's clip length is served by resampling in time. The first and
-    last frames equal m0 and mT exactly.
+    last frames equal m0 and mT exactly; the network's misses there are faded in (`blend_ends`).
     """
     if m0 is None or mT is None:
         raise ValueError("infill_world: m0 (N, 3) and mT (1, N, 3) world markers are required")
@@ -217,9 +241,9 @@ def infill_world(model: MotionFill, bm=None, start=None, end=None, m0: torch.Ten
         markers = rep.time_resample(markers, T, 1)
         contact = rep.time_resample(contact, T, 1)
     markers = markers.to(m0.device, m0.dtype)
-    markers[:, 0], markers[:, -1] = m0, mT
+    markers = blend_ends(markers, m0, mT)
     return {"markers": markers, "foot_contact": contact.to(m0.device, m0.dtype)}
 
 
-__all__ = ["MotionFill", "MotionFillConfig", "LOSS_WEIGHTS", "prepare", "infill_world", "sha256_file",
+__all__ = ["MotionFill", "MotionFillConfig", "LOSS_WEIGHTS", "prepare", "infill_world", "blend_ends", "sha256_file",
            "shipped_weights_path"]
