@@ -73,10 +73,16 @@ class MotionOptConfig:
     w_smooth: float = 2000.0  # marker/root acceleration (m^2 per frame^2)
     w_param_smooth: float = 50.0  # body-pose and root-rotation acceleration (rad^2 per frame^2)
     w_hand_smooth: float = 100.0
-    # the stance terms are 10x weaker than with per-frame freedom: with the spline tracks, stronger ones
-    # held planted feet so still that swings turned short and fast (real feet slide a little: skating 0.019)
-    w_skate: float = 30.0
-    w_plant: float = 300.0  # spread of a planted foot around its stance position (m^2)
+    # stance terms 3x weaker than with per-frame tracks: on the spline tracks the former weights held
+    # planted feet so still that the swings between them turned short and fast, a tenth let them slide
+    # (skating 0.054 on 19 YCB sequences; real feet slide a little: 0.019 on the reference windows)
+    w_skate: float = 100.0
+    w_plant: float = 1000.0  # spread of a planted foot around its stance position (m^2)
+    # a foot's lowest vertex above foot_clearance (m) is penalized: walking feet clear the floor by a few
+    # cm; without it a foot the stance labels send to a new place could travel there as a kick (a YCB
+    # sequence's heel rose to 43 cm behind the body while the infill kept that foot on the floor)
+    w_clearance: float = 1000.0
+    foot_clearance: float = 0.12
     w_ground: float = 1000.0  # 100 let the markers push a heel 4.9 cm through the floor for 3 frames (YCB run)
     # the support (pedestal, table) on every evaluated row: hands, feet and, when there is a support,
     # 750 spread body vertices (MotionFill knows no scene: with the hands and feet only, 43 of 50
@@ -95,9 +101,9 @@ class MotionOptConfig:
     min_swing: int = 10  # frames a foot stays in the air between lift-off and touch-down in the labels
     w_blend: float = 20.0  # pull of the last blend_frames frames towards the grasp pose (rad^2, m^2)
     blend_frames: int = 10
-    # hinge on per-frame hand-vertex displacement above max_hand_step. 1e4 (with 1e6 for the barrier) was
-    # tuned for per-frame tracks; on the spline tracks it tore the arm away from the infill (right-hand
-    # markers 76 cm off on a YCB sequence)
+    # hinge on per-frame hand-vertex displacement above max_hand_step; on the spline tracks 100x stronger
+    # hinges (1e4, barrier 1e6) tear the arm away from the infill (right-hand markers 76 cm off on a YCB
+    # sequence)
     w_hand_jump: float = 100.0
     max_hand_step: float = 0.03  # m/frame (a step over 5 cm at 30 fps reads as a jump)
     # a stiff second hinge just below 5 cm: the soft one above trades a rare 5 cm step
@@ -443,6 +449,8 @@ class GraspMotionOpt:
                 low = torch.stack([vf[:, :n_left, 2].min(1).values, vf[:, n_left:, 2].min(1).values], 1)  # (T, 2)
                 L["ground"] = cfg.w_ground * (torch.relu(-vf[..., 2]).sum(-1).mean()
                                               + (planted.float() * low.abs()).sum(-1).mean())
+                if cfg.w_clearance > 0:
+                    L["clearance"] = cfg.w_clearance * torch.relu(low - cfg.foot_clearance).square().sum(-1).mean()
             return sum(L.values()), L
 
         stats: dict[str, list] = {"stage1": [], "stage2": []}
