@@ -7,7 +7,7 @@ For each object: its `synth eval grasp` placement (seed --seed), n grasps of the
 (saga.grasp.synthesize, default steps) in one batch, the contact / interpenetration metrics of
 `synth eval grasp` and the physics tests of docs/physics.md at --friction. Prints one row per object
 (grasp types, contact, volume, depth, accepted, static / squeeze / lift held, seconds per grasp) and
-the totals. --save DIR writes each object's bodies (params.npz) for close-up renders.
+the totals, over all grasps and over those a pipeline keeps (valid and accepted). --save DIR writes each object's bodies (params.npz) for close-up renders.
 """
 from __future__ import annotations
 
@@ -82,6 +82,15 @@ def main(argv=None) -> int:
     tot = {k: float(np.mean(sum((r[k] for r in rows), []))) for k in
            ("contact", "volume_cm3", "depth_cm", "accepted", "static", "squeeze", "lift")}
     print("all".ljust(53), " ".join(f"{k}={v:.3f}" for k, v in tot.items()))
+    # the grasps a pipeline keeps: valid (the IK reached the wrist target) and through the quality filter
+    kept = sum((r["accepted"] for r in rows), [])
+    tot["kept"] = int(sum(kept))
+    for k in ("static", "squeeze", "lift", "volume_cm3", "depth_cm"):
+        v = [x for x, a in zip(sum((r[k] for r in rows), []), kept) if a]
+        tot[f"kept_{k}"] = float(np.mean(v)) if v else None
+    print(f"kept (valid and accepted): {tot['kept']} of {len(kept)}",
+          " ".join(f"{k}={tot['kept_' + k]:.3f}" for k in ("static", "squeeze", "lift", "volume_cm3", "depth_cm")
+                   if tot["kept_" + k] is not None))
     if a.json:
         Path(a.json).write_text(json.dumps({"args": vars(a), "rows": rows, "all": tot}, indent=1))
     return 0

@@ -44,11 +44,11 @@ def _candidates(g, n=12, seed=0):
 
 
 def test_cylinder_candidates_wrap_with_palm_facing_the_axis(prepared):
-    from saga.grasp.synthesize import _hand_frame
+    from saga.grasp.synthesize import _WRAP_CLOSURE, _hand_frame
 
     cs, pose = _candidates(prepared["soup_can"])
     assert len(cs) >= 10 and all(c.kind == "wrap" for c in cs)
-    fr = min(_hand_frame("cpu")["wrap"], key=lambda r: abs(r["closure"] - 0.3))
+    fr = min(_hand_frame("cpu")["wrap"], key=lambda r: abs(r["closure"] - _WRAP_CLOSURE))
     for c in cs:
         to_axis = pose[:3, 3] - c.palm_target
         to_axis[2] = 0.0
@@ -92,7 +92,7 @@ def can_wraps(prepared):
 
 @pytest.mark.slow
 def test_synthesized_wrap_touches_and_keeps_the_hand_whole(can_wraps):
-    """Wraps, most hand segments touching, every finger joint inside the human ranges and no hand mesh
+    """Wraps, most hand segments of the valid ones touching, every finger joint inside the human ranges and no hand mesh
     edge stretched more than a pose with every angle at its range's upper end stretches it."""
     from saga.body.priors import _hand_limit_table, hand_limit_excess
     from saga.grasp.parts import grasp_parts, hand_edge_stretch
@@ -103,19 +103,23 @@ def test_synthesized_wrap_touches_and_keeps_the_hand_whole(can_wraps):
     sd = info["geom"].query(V[:, parts.rhand])
     touching = [sum(bool((sd[b][(parts.segment_of == k) & parts.palmar] < 0.005).any()) for k in range(1, 16))
                 for b in range(2)]
-    assert min(touching) >= 10, touching
-    assert float(hand_limit_excess(p.right_hand).max()) < 0.02  # rad
+    valid = info["valid"].tolist()
+    assert any(valid)
+    # the wraps a caller keeps (valid: the IK reached the planned wrist pose) touch with most segments
+    assert min(t for t, v in zip(touching, valid) if v) >= 10, (touching, valid)
+    ok = info["valid"]
+    assert float(hand_limit_excess(p.right_hand[ok]).max()) < 0.02  # rad
     t = _hand_limit_table("cpu")
     at_hi = torch.einsum("ja,jac->jc", t["hi"], t["R"])[None]
     bound = float(hand_edge_stretch(bm, at_hi)[0])
-    worst = hand_edge_stretch(bm, p.right_hand.detach())
+    worst = hand_edge_stretch(bm, p.right_hand.detach()[ok])
     assert (worst <= bound).all(), (worst, bound)
 
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="the closing stage pulls the thumb onto the nearest surface, which is "
-                                       "not always across the axis from the fingers (one of these two ends 66 deg "
-                                       "from them)")
+                                       "not always across the axis from the fingers (the valid one of these two "
+                                       "ends 65 deg from them, the other, whose wrist the IK did not reach, 6 deg)")
 def test_synthesized_wrap_opposes_the_thumb(can_wraps):
     """The thumb tip on the far side of the can's axis from the index-to-ring fingertips (more than
     90 deg apart around it) in every wrap."""
@@ -126,6 +130,50 @@ def test_synthesized_wrap_opposes_the_thumb(can_wraps):
     th = torch.nn.functional.normalize(tips[:, 0, :2], dim=-1)
     fi = torch.nn.functional.normalize(tips[:, 1:4, :2].mean(1), dim=-1)
     assert ((th * fi).sum(-1) < 0).all(), (th * fi).sum(-1)
+
+
+@pytest.mark.slow
+def test_fingers_close_until_contact(can_wraps):
+    """From the open hand at a wrap's wrist pose, close_until_contact flexes the fingers onto the can:
+    each finger's distal phalanx ends within 2 mm of the surface, no hand segment deeper than
+    contact_depth_m (+0.5 mm: the flexion is a small-angle step along each joint's axis), and a
+    finger pushed into the can comes back out."""
+    from saga.grasp.optimize import Evaluator
+    from saga.grasp.parts import SEGMENTS, grasp_parts
+    from saga.grasp.synthesize import _SEG_W, SynthConfig, close_until_contact, hand_preshape
+    from saga.body.priors import _hand_limit_table, hand_limit_excess
+
+    bm, p, cands, info, _ = can_wraps
+    parts = grasp_parts()
+    ev = Evaluator(bm, parts, {"hand": parts.rhand})
+    ev.freeze_shape(p.phenotype.detach())
+    geom, cfg = info["geom"], SynthConfig()
+    w = torch.tensor([_SEG_W["wrap"]] * 2)
+
+    def seg_min(q):
+        with torch.no_grad():
+            sd = geom.query(ev(q)[0]["hand"])
+        return torch.stack([torch.where(parts.segment_of[None] == k, sd, torch.tensor(1.0)).min(1).values
+                            for k in range(len(SEGMENTS))], 1)
+
+    ok = info["valid"]  # the wraps whose wrist reached its target (the other's fingers cannot reach the can)
+    assert bool(ok.any())
+    opened = p.detach().replace(right_hand=hand_preshape("wrap", 0.0).expand(2, 19, 3).clone())
+    before = seg_min(opened)[ok]
+    closed = close_until_contact(opened, ev, geom, w, parts, cfg)
+    out = seg_min(closed)[ok]
+    distal = [5, 8, 11, 14]  # index..pinky tips
+    assert (before[:, distal] > 0.01).any(), before  # the open hand is off the can
+    assert (out[:, distal] < 0.002).all(), out
+    assert out[:, :15].min() > -cfg.contact_depth_m - 5e-4, out
+    assert float(hand_limit_excess(closed.right_hand).max()) < 1e-3  # inside the joint ranges
+    # the index finger flexed 0.5 rad further than its contact: it goes back out of the can
+    deep = p.detach().replace(right_hand=p.right_hand.detach().clone())
+    deep.right_hand[:, 7:10] += 0.5 * _hand_limit_table("cpu")["R"][7:10, 0]
+    assert seg_min(deep)[ok][:, 3:6].min() < -0.003
+    fixed = seg_min(close_until_contact(deep, ev, geom, w, parts, cfg))[ok]
+    assert fixed[:, 3:6].min() > -cfg.contact_depth_m - 5e-4, fixed
+    ev.unfreeze()
 
 
 def test_hand_edge_stretch_sees_a_torn_pose():

@@ -14,11 +14,13 @@ Per candidate (B candidates of one object optimize together):
 3. whole-body IK (Adam): root, body pose with the wrist target, soles on z = 0, the
    centre of mass over the feet, no body-object / body-support penetration, a posture
    prior (L2 + limits + the learned prior of `saga.body.priors`).
-4. finger closing: hand pose (and the body, anchored) with GraspPose-Opt's collision
-   terms plus hand-contact terms: every phalanx of the type's fingers (and for wrap and span
-   the palm) pulls its nearest palmar vertex onto the surface and SQUEEZE into it, palmar
-   vertices within 2 cm are attracted, hand vertices inside the object and object points inside
-   the hand pushed out, the finger joints kept inside the human ranges.
+4. finger closing: hand pose (and the body, anchored, the wrist held on its target but for a
+   slide along the approach) with GraspPose-Opt's collision terms plus hand-contact terms: every
+   phalanx of the type's fingers (and for wrap and span the palm) pulls its nearest palmar vertex
+   onto the surface and SQUEEZE into it, palmar vertices within 2 cm are attracted, hand vertices
+   inside the object and object points inside the hand pushed out, the penetrating segments'
+   normal forces balanced (`contact_push`), the finger joints kept inside the human ranges; then
+   the fingers close until contact, joint by joint (`close_until_contact`).
 Diversity: grasp point, approach/roll, stance yaw and distance, body shape (phenotype),
 placement (height, yaw, support).
 """
@@ -60,13 +62,25 @@ class SynthConfig:
     close_steps: int = 140
     close_lr: float = 0.015
     patience: int = 80
-    # closing stage: keep the wrist where the IK put it, and pull each required pad onto the
-    # surface with a linear term (the squared one fades near contact and left pads 1-3 cm off)
-    close_wrist_weight: float = 400.0
+    # closing stage: the wrist keeps its target, linear in the error across the approach direction
+    # and beyond close_slide_m (m) along it, and its target rotation (squared Frobenius distance),
+    # so the contact terms close the fingers rather than drag the palm off the planned grasp (at
+    # 400 / 5 they moved the wrist up to 11 cm and 50 deg on a soup can: the hand ended beside or on
+    # top of it); each required pad is pulled onto the surface with a linear term (the squared one
+    # fades near contact and left pads 1-3 cm off)
+    close_wrist_weight: float = 4000.0
+    close_wrist_rot_weight: float = 100.0  # the closing stage's wrist rotation term (squared Frobenius distance)
+    close_slide_m: float = 0.02  # m: how far the closing stage may move the wrist along the approach, free
+    balance_weight: float = 3000.0  # |contact_push| (m): the penetrating segments' normal forces balance
+    close_collision_weight: float = 300.0  # hand vertices inside the object (m, summed); object points inside the hand a third
     # wrist orientation (squared Frobenius distance to the target rotation): a wrap or an opposition
     # only grips when the palm faces the part as planned
     wrist_rot_weight: float = 20.0
     wrist_pos_weight: float = 600.0  # IK: wrist position error (m)
+    # a candidate is invalid (info['valid']) when the IK leaves its wrist farther than this from the
+    # target (m) or turned more than this (deg): the body cannot reach the planned grasp
+    ik_reach_m: float = 0.03
+    ik_reach_deg: float = 25.0  # deg: see ik_reach_m
     other_type_rate: float = 0.25  # candidates drawn without the object's preferred grasp type
     part_gap_weight: float = 800.0
     # the finger joints stay inside the human ranges (saga.body.priors.hand_limit_loss, rad^2)
@@ -81,6 +95,12 @@ class SynthConfig:
     free_arm_weight: float = 20.0
     free_arm_cone_deg: float = 20.0
     finish_steps: int = 60
+    # close_until_contact: flexion steps (rad), how many at most, the gap that counts as contact and
+    # the deepest a segment may go into the object (m)
+    contact_step_rad: float = 0.03
+    contact_steps: int = 40
+    contact_gap_m: float = 0.001
+    contact_depth_m: float = 0.001
     finish_lr: float = 0.03
     device: str = "cpu"
 
@@ -142,7 +162,7 @@ def _bm_cpu():
 GRASP_TYPES = ("wrap", "precision", "rim", "span")
 _PRESHAPE = {"wrap": "power", "precision": "tripod", "rim": "pinch", "span": "lateral"}  # HandSynergy preshapes
 _CLOSURES = np.linspace(0.0, 1.0, 11)  # fractions of the way from the open hand to the preshape
-_WRAP_CLOSURE = 0.3  # a wrap starts 30% closed; the contact terms close it around the part
+_WRAP_CLOSURE = 0.0  # a wrap starts open (a closed start put fingers inside the part); the closing closes it
 # palm clearance from the surface (m) and the furthest the palm may sit from the contact line (m)
 _CLEARANCE = {"wrap": 0.004, "precision": 0.025, "rim": 0.015, "span": 0.004}
 _MAX_EXIT = {"precision": 0.05, "rim": 0.03, "span": 0.07}
@@ -441,6 +461,116 @@ def _posture(p: BodyParams, bone_w: torch.Tensor, prior) -> torch.Tensor:
     return e + 5.0 * (1.0 - Rg[:, 2, 2])  # keep the pelvis roughly upright
 
 
+def contact_push(hand: torch.Tensor, sd: torch.Tensor, seg_masks: torch.Tensor, geom: ObjectGeometry) -> torch.Tensor:
+    """(B, 3) the net push of the object on the hand when each penetrating hand segment is a spring:
+    sum_k depth_k n_k over the segments k (seg_masks (K, N) over the hand vertices (B, N, 3), their
+    object signed distances sd (B, N)), depth_k the segment's deepest penetration and n_k the object's
+    outward normal there (the SDF gradient, held constant). The physics test's contacts are such
+    springs (one per bone hull, its force growing with the overlap), so a grasp whose push is not
+    near zero shoves the object out of the hand at the first step: a balance of the normal forces,
+    the first condition of force closure."""
+    big = torch.ones_like(sd)
+    mins = [torch.where(m[None], sd, big).min(1) for m in seg_masks]
+    vals, idx = torch.stack([m.values for m in mins], 1), torch.stack([m.indices for m in mins], 1)  # (B, K)
+    pts = torch.gather(hand, 1, idx[..., None].expand(-1, -1, 3)).detach().requires_grad_(True)
+    with torch.enable_grad():
+        g, = torch.autograd.grad(geom.query(pts).sum(), pts)
+    n = torch.nn.functional.normalize(g, dim=-1)
+    return (torch.relu(-vals)[..., None] * n).sum(1)
+
+
+# finger chains: joint indices into HAND_BONES["R"] (proximal first) and their segments in SEGMENTS
+_CHAINS = ((0, 1, 2), (7, 8, 9), (10, 11, 12), (13, 14, 15), (16, 17, 18))
+
+
+@torch.no_grad()
+def close_until_contact(p: BodyParams, ev: Evaluator, geom: ObjectGeometry, part_w: torch.Tensor, parts,
+                        cfg: Optional[SynthConfig] = None) -> BodyParams:
+    """The fingers close until contact, joint by joint (the 'auto-grasp' of GraspIt!, Miller and
+    Allen, IEEE RAM 2004), on the hand pose the gradient stages left:
+
+    1. out of the object: every finger chain with a segment deeper than cfg.contact_depth_m in the
+       object extends all its joints (inside their ranges) in steps of cfg.contact_step_rad until
+       none is that deep (at most 30 steps), and keeps its least deep pose on the way;
+    2. close: in steps of cfg.contact_step_rad each joint of the chains the grasp type uses
+       (part_w (B, 16) > 0 for one of the chain's segments) flexes, proximal joints first, until
+       the segment it carries touches (its nearest vertex within cfg.contact_gap_m of the surface)
+       or a flexion step would put one of the segments it moves deeper than cfg.contact_depth_m
+       (the step is undone) or the joint reaches its range (saga.body.priors);
+    Joints move along their flexion axes only (the abduction and twist of the gradient stages stay).
+    Every used segment then touches where the chain could reach the surface, without the
+    penetration a gradient trade-off between contact and collision terms leaves; the physics
+    squeeze (docs/physics.md) presses those contacts. -> new BodyParams (right_hand changed)."""
+    from saga.body.priors import _hand_limit_table, hand_angles
+
+    cfg = cfg or SynthConfig()
+    if cfg.contact_steps <= 0:
+        return p
+    dev = p.right_hand.device
+    tab = _hand_limit_table(str(dev))
+    flex_ax, lo, hi = tab["R"][:, 0], tab["lo"][:, 0], tab["hi"][:, 0]  # (19, 3), (19,), (19,)
+    seg = parts.segment_of.to(dev)
+    B = p.batch_size
+    nseg = len(SEGMENTS)
+    onehot = torch.stack([seg == k for k in range(nseg)])  # (16, Nh)
+    big = torch.tensor(1.0, device=dev)
+
+    def seg_sd(hand):
+        out, _ = ev(p.replace(right_hand=hand))
+        sd = geom.query(out["hand"])  # (B, Nh)
+        mins = torch.stack([torch.where(onehot[k][None], sd, big).min(1).values for k in range(nseg)], 1)
+        return mins  # (B, 16) each segment's nearest vertex signed distance
+
+    hand = p.right_hand.detach().clone()
+    depth, gap, step = cfg.contact_depth_m, cfg.contact_gap_m, cfg.contact_step_rad
+    used = torch.stack([part_w[:, [3 * c, 3 * c + 1, 3 * c + 2]].amax(1) > 0 for c in range(len(_CHAINS))], 1)  # (B, 5)
+    # 1. out of the object: each chain deeper than `depth` extends all its joints (inside their
+    #    ranges) step by step while it is; each chain keeps the pose of its least deep step (a finger
+    #    can first sweep deeper, a chain whose back is in the object only goes deeper)
+    mins = seg_sd(hand)
+    best = torch.stack([mins[:, 3 * c:3 * c + 3].min(1).values for c in range(len(_CHAINS))], 1)  # (B, 5)
+    best_hand = hand.clone()
+    deep = best < -depth
+    for _ in range(30):
+        if not bool(deep.any()):
+            break
+        ang = hand_angles(hand)[..., 0]
+        for c, js in enumerate(_CHAINS):
+            for j in js:
+                room = deep[:, c] & (ang[:, j] - step >= lo[j])
+                hand[:, j] -= step * room[:, None].float() * flex_ax[j]
+        mins = seg_sd(hand)
+        for c, js in enumerate(_CHAINS):
+            wc = mins[:, 3 * c:3 * c + 3].min(1).values
+            better = deep[:, c] & (wc > best[:, c])
+            best[:, c] = torch.where(better, wc, best[:, c])
+            best_hand[:, list(js)] = torch.where(better[:, None, None], hand[:, list(js)], best_hand[:, list(js)])
+            deep[:, c] &= wc < -depth
+    hand = best_hand
+    # 2. close, proximal joints first; a joint stops for good once it has stopped
+    active = torch.zeros(B, len(_CHAINS), 3, dtype=torch.bool, device=dev)
+    active[:] = used[:, :, None]
+    for _ in range(cfg.contact_steps):
+        if not bool(active.any()):
+            break
+        for k in range(3):
+            mins = seg_sd(hand)
+            for c, js in enumerate(_CHAINS):
+                touch = mins[:, 3 * c + k] <= gap
+                room = hand_angles(hand)[:, js[k], 0] + step <= hi[js[k]]
+                active[:, c, k] &= ~touch & room
+            trial = hand.clone()
+            for c, js in enumerate(_CHAINS):
+                trial[:, js[k]] += step * active[:, c, k, None].float() * flex_ax[js[k]]
+            mins_t = seg_sd(trial)
+            for c, js in enumerate(_CHAINS):
+                ok = ~(mins_t[:, 3 * c + k:3 * c + 3] < -depth).any(1)
+                take = active[:, c, k] & ok
+                hand[:, js[k]] = torch.where(take[:, None], trial[:, js[k]], hand[:, js[k]])
+                active[:, c, k] &= ok
+    return p.replace(right_hand=hand)
+
+
 def finish_pose(bm: BodyModel, p: BodyParams, geom: ObjectGeometry, cfg: Optional[SynthConfig] = None,
                 ev: Optional[Evaluator] = None) -> BodyParams:
     """The synthesizer's last stage, for any grasp: the neck and head turn the face towards the
@@ -495,7 +625,8 @@ def synthesize_batch(bm: BodyModel, gobj: GraspObject, poses: np.ndarray, suppor
     poses (B, 4, 4) object -> world; support_boxes (B, 2, 3) world AABBs or None;
     phenotypes (B, 6); stand_near (2,) world xy: stances on that side first (see sample_candidate).
     Returns (BodyParams (B,), candidates: list[Candidate | None], info dict).
-    Samples whose candidate is None are still optimized (from the rest pose) but should be
+    Samples whose candidate is None, or whose wrist the IK could not bring within cfg.ik_reach_m /
+    cfg.ik_reach_deg of its target (info['reached'] False), are still optimized but should be
     dropped by the caller (their `info['valid']` is False).
     """
     cfg = cfg or SynthConfig()
@@ -518,6 +649,8 @@ def synthesize_batch(bm: BodyModel, gobj: GraspObject, poses: np.ndarray, suppor
     tw_t = torch.zeros(B, 3, device=dev)
     hand0 = torch.zeros(B, 19, 3, device=dev)
     part_w = torch.zeros(B, len(SEGMENTS), device=dev)
+    backoff = 0.02  # the IK stops short along -a, the closing stage brings the hand in
+    a_t = torch.zeros(B, 3, device=dev)  # the approach directions (palm normals at the target)
     for b, c in enumerate(cands):
         if c is None:
             continue
@@ -527,9 +660,9 @@ def synthesize_batch(bm: BodyModel, gobj: GraspObject, poses: np.ndarray, suppor
         Rw_t[b] = torch.as_tensor(c.wrist_R, dtype=torch.float32, device=dev)
         tw_t[b] = torch.as_tensor(c.wrist_t, dtype=torch.float32, device=dev)
         hand0[b] = hand_preshape(c.kind, c.closure, dev)
-        # IK targets the wrist 2 cm back along -a; the closing stage moves it in
-        tw_t[b] -= 0.02 * torch.as_tensor(c.approach, dtype=torch.float32, device=dev)
+        tw_t[b] -= backoff * torch.as_tensor(c.approach, dtype=torch.float32, device=dev)
         part_w[b] = torch.tensor(_SEG_W[c.kind], device=dev)
+        a_t[b] = torch.as_tensor(c.approach, dtype=torch.float32, device=dev)
     init.right_hand = hand_preshape("wrap", 0.0, dev).expand(B, 19, 3).clone()
     # a rough arm start: raise the right upper arm forward so Adam starts near the target
     wrist_j = bm.joint_index("wrist.R")
@@ -545,6 +678,7 @@ def synthesize_batch(bm: BodyModel, gobj: GraspObject, poses: np.ndarray, suppor
     faces = parts.rhand_faces.to(dev)
     masks = torch.stack([(parts.segment_of.to(dev) == k) & parts.palmar.to(dev) for k in range(len(SEGMENTS))])
     palmar = parts.palmar.to(dev).float()
+    seg_masks = torch.stack([parts.segment_of.to(dev) == k for k in range(len(SEGMENTS))])
 
     def posture(p):
         return _posture(p, bone_w, prior)
@@ -580,11 +714,18 @@ def synthesize_batch(bm: BodyModel, gobj: GraspObject, poses: np.ndarray, suppor
         return sum(t.values())
 
     p = run_stage(init, ["transl", "global_orient", "body_pose"], cfg.ik_steps, cfg.ik_lr, e_ik, cfg.patience, 1e-4)
+    with torch.no_grad():
+        dp0, dr0 = wrist_err(ev(p)[1])
+    # a wrist the body cannot bring to its target: the closing stage would drag the hand to whatever
+    # it touches (the palm beside the part, not the planned grasp)
+    angle0 = torch.rad2deg(2 * torch.asin((dr0 / 8).sqrt().clamp(max=1.0)))  # |R - R*|_F^2 = 8 sin^2(theta / 2)
+    reached = (dp0 <= cfg.ik_reach_m) & (angle0 <= cfg.ik_reach_deg)
+    valid = valid & reached
     anchor_body = p.body_pose.detach().clone()
     p.right_hand = hand0.clone()
     for b, c in enumerate(cands):
         if c is not None:
-            tw_t[b] += 0.02 * torch.as_tensor(c.approach, dtype=torch.float32, device=dev)
+            tw_t[b] += backoff * torch.as_tensor(c.approach, dtype=torch.float32, device=dev)
     ik_terms: dict = {}
     with torch.no_grad():
         e_ik(p, ik_terms)
@@ -599,22 +740,29 @@ def synthesize_batch(bm: BodyModel, gobj: GraspObject, poses: np.ndarray, suppor
         hand = out["hand"]
         sd = geom.query(hand)
         nrm = L.vertex_normals(hand, faces).detach()
-        dp, dr = wrist_err(P)
-        e = common(p, out) + cfg.close_wrist_weight * dp + 0.25 * cfg.wrist_rot_weight * dr
+        d = P[:, wrist_j, :3, 3] - tw_t
+        along = (d * a_t).sum(-1)
+        perp = (d - along[:, None] * a_t).norm(dim=-1)
+        dr = (P[:, wrist_j, :3, :3] - Rw_t).square().sum((1, 2))
+        e = common(p, out) + cfg.close_wrist_weight * (perp + torch.relu(along.abs() - cfg.close_slide_m))
+        e = e + cfg.close_wrist_rot_weight * dr
         e = e + 2.0 * (p.body_pose - anchor_body).square().flatten(1).sum(1)
         e = e + 3000.0 * L.part_contact_loss(sd + SQUEEZE, masks, part_w)
         e = e + cfg.part_gap_weight * L.part_gap_loss(sd + SQUEEZE, masks, part_w)
         e = e + 300.0 * L.attraction_loss(sd, palmar[None], radius=0.02)
-        e = e + 300.0 * L.hand_collision_loss(sd, 0.0005) + 100.0 * L.object_point_collision_loss(
-            near_pts, hand[:, hsub], nrm[:, hsub], 0.0005)
+        e = e + cfg.close_collision_weight * (L.hand_collision_loss(sd, 0.0005) + L.object_point_collision_loss(
+            near_pts, hand[:, hsub], nrm[:, hsub], 0.0005) / 3.0)
         e = e + cfg.hand_limit_weight * hand_limit_loss(p.right_hand)
+        if cfg.balance_weight > 0:
+            e = e + cfg.balance_weight * contact_push(hand, sd, seg_masks, geom).norm(dim=-1)
         return e
 
     p = run_stage(p, ["right_hand", "body_pose", "transl", "global_orient"], cfg.close_steps, cfg.close_lr, e_close,
                   cfg.patience, 1e-4)
+    p = close_until_contact(p, ev, geom, part_w, parts, cfg)
     p = finish_pose(bm, p, geom, cfg, ev=ev)
     ev.unfreeze()
     with torch.no_grad():
         out, P = ev(p)
         dp, dr = wrist_err(P)
-    return p, cands, {"valid": valid, "wrist_err": dp, "geom": geom, "ik_terms": ik_terms}
+    return p, cands, {"valid": valid, "reached": reached, "wrist_err": dp, "geom": geom, "ik_terms": ik_terms}
