@@ -37,7 +37,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-__all__ = ["PhysicsConfig", "mass_properties", "simulate_grasp", "hand_hulls"]
+__all__ = ["PhysicsConfig", "mass_properties", "simulate_grasp", "hand_hulls", "cosine_ramp"]
 
 GRAVITY = 9.81
 HAND_GROUP, OBJECT_GROUP = 2, 1  # contype/conaffinity bits: hulls collide with the object only
@@ -172,9 +172,10 @@ def _model_xml(hulls, parts, mass: float, com, inertia, cfg: PhysicsConfig) -> s
     return xml
 
 
-def _smooth(s: float) -> float:
-    """0 -> 1 with zero velocity at both ends (a cosine ramp)."""
-    s = min(max(s, 0.0), 1.0)
+def cosine_ramp(s):
+    """0 -> 1 with zero velocity at both ends, s clipped to [0, 1]: the squeeze and lift checks'
+    height profile, which a generated lift (saga.motion.lift) follows too. Scalar or array."""
+    s = np.clip(s, 0.0, 1.0)
     return 0.5 - 0.5 * np.cos(np.pi * s)
 
 
@@ -351,7 +352,7 @@ def simulate_grasp(hulls: Sequence[np.ndarray], finger: Sequence[bool], parts: S
     closed = base + cfg.squeeze_m * dirs
 
     def squeeze_targets(t):
-        return base + (closed - base) * _smooth(t / cfg.squeeze_s)
+        return base + (closed - base) * cosine_ramp(t / cfg.squeeze_s)
 
     bad = sim.run(cfg.hold_s, 0.0, squeeze_targets)
     if bad:
@@ -368,7 +369,7 @@ def simulate_grasp(hulls: Sequence[np.ndarray], finger: Sequence[bool], parts: S
     t_lift = cfg.hold_s
 
     def lift_targets(t):
-        return closed + up * _smooth((t - t_lift) / cfg.lift_s)
+        return closed + up * cosine_ramp((t - t_lift) / cfg.lift_s)
 
     bad = sim.run(cfg.lift_s, t_lift, lift_targets)
     if bad:

@@ -21,6 +21,7 @@ from saga.body.model import BodyModel, BodyParams
 from saga.body.poses import facing_yaw, start_pose
 from saga.grasp.optimize import GraspOptConfig
 from saga.grasp.synthesize import SynthConfig
+from saga.motion.lift import LiftConfig
 from saga.motion_opt import GraspMotionOpt, MotionOptConfig, MotionOptInputs
 from saga.objgeom import ObjectGeometry, aabb_sdf
 
@@ -138,6 +139,8 @@ class PipelineConfig:
     # support retry r seed + i + retry_seed_stride * r (primes, so no two draws of a batch share a seed)
     infill_seed_stride: int = 7919
     retry_seed_stride: int = 104729
+    # after the grasp the hand lifts the object (saga.motion.lift); seconds 0: the sequence ends at the grasp
+    lift: LiftConfig = field(default_factory=LiftConfig)
 
     @classmethod
     def fast(cls, **overrides) -> "PipelineConfig":
@@ -188,6 +191,8 @@ class SampleResult:
     quality: dict[str, float]
     timings: dict[str, float]
     info: dict[str, Any] = field(default_factory=dict)
+    grasp_frame: int = -1  # index of the grasp frame (the approach's last; frames after it lift the object)
+    object_motion: Optional[np.ndarray] = None  # (T, 4, 4) world motion of the object from its placement (a lift)
 
 
 class Pipeline:
@@ -400,10 +405,19 @@ class Pipeline:
                 res2 = self._finish(world, p2, m2[0], mc[i], oc[i], c2[0])
                 d2 = support_depth(res2.vertices, inp.support_box)
                 if d2 < depth:
-                    res, info, depth = res2, info2, d2
+                    res, info, depth, params = res2, info2, d2, p2
             t_mo = time.perf_counter() - t1
+            lift_info = None
+            if self.cfg.lift.seconds > 0:
+                t2 = time.perf_counter()
+                res, lift_info = self._lift(world, params, res, mc[i], oc[i])
+                timings_lift = time.perf_counter() - t2
             res.timings = {**{k: v / n for k, v in timings.items()}, "motion_opt": t_mo}
+            if lift_info is not None:
+                res.timings["lift"] = timings_lift
             res.info = {"motion_opt": info, "grasp": gi, "support_retries": retries}
+            if lift_info is not None:
+                res.info["lift"] = lift_info
             if inp.support_box is not None:
                 res.quality["support_depth_cm"] = float(depth * 100)
             if "accepted" in gi:
@@ -413,12 +427,43 @@ class Pipeline:
             results.append(res)
         return results
 
+    def _lift(self, world: ObjectGeometry, params: BodyParams, res: SampleResult, mc, oc):
+        """res (T frames, ending at the grasp) followed by the lift frames (saga.motion.lift): the
+        object moves with the hand, the body's own motion markers stand for the infill's, the feet
+        stay planted. -> (SampleResult with T + L frames, the lift's info)."""
+        from saga.motion.lift import lift_motion
+
+        T = params.batch_size
+        last = params.index(slice(T - 1, T)).detach()
+        lp, hand_motion, info = lift_motion(self.bm, last, self.vsets["right_hand"], self.cfg.fps, self.cfg.lift)
+        motion = np.concatenate([np.repeat(np.eye(4)[None], T, 0), hand_motion])
+        with torch.no_grad():
+            m79 = self.bm(lp, marker_ids=torch.as_tensor(self.motion_markers.vertex_ids)).markers
+        target = torch.cat([torch.as_tensor(res.motion_markers), m79.cpu()])
+        fc = torch.as_tensor(res.foot_contact)
+        fc = torch.cat([fc, fc[-1:].expand(len(hand_motion), -1)])
+        out = self._finish(world, BodyParams.cat([params.detach(), lp]), target, mc, oc, fc, object_motion=motion)
+        out.grasp_frame, out.object_motion = T - 1, motion
+        # the grasp's own checks stay those of the grasp frame; the lift's last frame is judged apart
+        q_last = out.quality
+        out.quality = {**res.quality, "lift_contact": q_last["last_contact"],
+                       "lift_penetration_cm": q_last["last_penetration_cm"],
+                       "max_hand_step_cm": max(res.quality["max_hand_step_cm"], q_last["max_hand_step_cm"])}
+        return out, {**info, "seconds": self.cfg.lift.seconds, "height_m": self.cfg.lift.height}
+
     @torch.no_grad()
-    def _finish(self, world: ObjectGeometry, params: BodyParams, target, mc, oc, foot_contact) -> SampleResult:
+    def _finish(self, world: ObjectGeometry, params: BodyParams, target, mc, oc, foot_contact,
+                object_motion: Optional[np.ndarray] = None) -> SampleResult:
+        """object_motion: (T, 4, 4) the object's world motion from its placement per frame (a lift):
+        the body's distances are taken to the moved object."""
         bm = self.bm
         out = bm(params, full=True, marker_ids=torch.as_tensor(self.grasp_markers.vertex_ids))
         v = out.vertices
-        sd = world.query(v)  # (T, V)
+        if object_motion is None:
+            sd = world.query(v)  # (T, V)
+        else:  # the body in the object's placement frame of each frame: v' = M^-1 v
+            Mi = torch.as_tensor(np.linalg.inv(object_motion), dtype=v.dtype, device=v.device)
+            sd = world.query(torch.einsum("tij,tvj->tvi", Mi[:, :3, :3], v) + Mi[:, None, :3, 3])
         body_contact = (1 - sd.clamp(min=0) / (2 * self.cfg.contact_threshold)).clamp(0, 1)
         q = quality(v, sd, self.vsets, self.cfg.contact_threshold)
         return SampleResult(

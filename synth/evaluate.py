@@ -5,7 +5,7 @@ without a manifest every RUN_DIR/sequences/<id>/motion.npz is used) and each seq
 motion.npz + meta.json. Optional keys are tolerated: a metric whose inputs are missing is
 reported as n/a with the reason.
 
-Per sequence (last frame = the grasp):  contact, depth_cm, volume_cm3, contact_area_cm2,
+Per sequence (the approach: frames up to meta["grasp_frame"], its last the grasp):  contact, depth_cm, volume_cm3, contact_area_cm2,
 success (saga.metrics.grasp_metrics), foot skating (heel vertex sets), non-collision (all frames).
 Across the run: means of the above, APD of the last-frame markers within each
 meta["group"] (object + placement) with >= 2 samples, averaged over groups; and, with a
@@ -76,6 +76,27 @@ def _load(seq_dir: Path) -> tuple[dict, dict]:
     return read_motion(seq_dir), read_meta(seq_dir)
 
 
+def lift_metrics(m: dict, meta: dict, volume: bool = True) -> dict:
+    """The lift of a sequence made with `--lift` (frames after meta["grasp_frame"]): the grasp metrics
+    at its top with the object where it was carried (object_poses), how far the object rose, and the
+    largest heel move while lifting (the feet should stay planted)."""
+    g = int(meta["grasp_frame"])
+    P = np.asarray(m["object_poses"], np.float64)
+    move = P[-1] @ np.linalg.inv(P[g])
+    ov = np.asarray(m["object_vertices"], np.float64) @ move[:3, :3].T + move[:3, 3]
+    bv = np.asarray(m["body_vertices"], np.float64)
+    hand = _ids(m, "hand_vertex_ids")
+    out = {f"top_{k}": v for k, v in M.grasp_metrics(bv[-1], m["body_faces"], ov, m["object_faces"],
+                                                     hand_vertex_ids=hand, volume=volume).items()
+           if k in ("contact", "depth_cm", "volume_cm3")}
+    out["rise_cm"] = float((P[-1, 2, 3] - P[g, 2, 3]) * 100)
+    heels = _ids(m, "left_heel_ids", "right_heel_ids")
+    if heels is not None:
+        out["heel_slide_cm"] = float(np.linalg.norm(bv[g:, heels] - bv[g, heels], axis=-1).max() * 100)
+    out["frames"] = int(bv.shape[0] - 1 - g)
+    return out
+
+
 def _ids(m: dict, *keys: str):
     parts = [np.asarray(m[k], np.int64).ravel() for k in keys if k in m]
     return np.unique(np.concatenate(parts)) if parts else None
@@ -139,11 +160,16 @@ def evaluate_run(run_dir: Path, reference: Path | None = None, volume: bool = Tr
     motion_markers: dict[str, list] = {}
     joints = []
     nat_rows, nat_joints, phys_rows = [], [], []
+    from synth.sequence_io import approach_view
+
     for n, d in enumerate(dirs):
         try:
-            m, meta = _load(d)
+            m_all, meta = _load(d)
             meta.setdefault("id", d.name)
+            m = approach_view(m_all, meta)
             r = evaluate_sequence(m, meta, volume=volume)
+            if meta.get("lift") and m is not m_all:
+                r["lift"] = lift_metrics(m_all, meta, volume=volume)
         except Exception as exc:  # one bad sequence never stops the evaluation
             errors.append({"id": d.name, "error": f"{type(exc).__name__}: {exc}"})
             continue
@@ -205,6 +231,12 @@ def evaluate_run(run_dir: Path, reference: Path | None = None, volume: bool = Tr
         from synth.physics_eval import summarize_physics
 
         physics_summary = summarize_physics(phys_rows)
+    lifts = [r["lift"] for r in rows if "lift" in r]
+    lift_summary = None
+    if lifts:
+        keys = [k for k in lifts[0] if k != "frames"]
+        lift_summary = {"n": len(lifts), **{k: _mean(lifts, k)[0] for k in keys},
+                        "worst_top_contact": float(min(x["top_contact"] for x in lifts))}
     return {
         "run_dir": str(run_dir), "reference": str(reference) if reference else None,
         "num_sequences": len(dirs) + len(failed), "num_evaluated": len(rows),
@@ -212,7 +244,7 @@ def evaluate_run(run_dir: Path, reference: Path | None = None, volume: bool = Tr
         "metrics": metrics, "counts": counts, "not_available": na, "paper": PAPER_VALUES,
         "per_sequence": rows, "naturalness": naturalness,
         "mocap_reference": str(mocap_reference) if mocap_reference else None, "physics": physics_summary,
-        "seconds": round(time.time() - t0, 2),
+        "lift": lift_summary, "seconds": round(time.time() - t0, 2),
     }
 
 
@@ -291,6 +323,12 @@ def main_eval(run_dir: str, json_path: str | None, reference: str | None, volume
         print(f"synth eval: {exc}", file=sys.stderr)
         return 2
     print(format_table(res))
+    if res.get("lift"):
+        lf = res["lift"]
+        print(f"\nlift ({lf['n']} sequences, at its top): contact {lf['top_contact']:.3f} (worst "
+              f"{lf['worst_top_contact']:.0f}), depth {lf['top_depth_cm']:.3f} cm, volume "
+              f"{lf.get('top_volume_cm3') or 0:.3f} cm^3, object rise {lf['rise_cm']:.1f} cm, heel slide "
+              f"{lf.get('heel_slide_cm') or 0:.2f} cm")
     if res.get("naturalness"):
         print()
         print(format_naturalness(res["naturalness"]))

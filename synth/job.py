@@ -196,12 +196,15 @@ def compute_sequences(cfg: GenerateConfig, group: int, objs: list, indices: Opti
                 "sample": i - group * k, "object": obj.id, "object_source": obj.source, "placement": placement.to_json(),
                 "start_pose": pose_name, "models": sources, "placement_attempt": attempt, "quality": res.quality, "timings": res.timings,
                 "grasp_type": _grasp_type(res, group_indices.index(i)),
+                "grasp_frame": res.grasp_frame % res.vertices.shape[0],
                 "bone_labels": list(bm.bone_labels), "bone_parents": list(bm.bone_parents),
                 "marker_names": list(pipe.grasp_markers.names), "resolution": list(cfg.render.resolution),
                 "first_person_preset": cams.first_person_preset, "first_person_pitch_deg": cams.first_person_pitch_deg,
                 "third_person_seed_offset": cams.third_person_seed_offset,
                 "ground_size_m": cfg.appearance.ground_size_m,
             }
+            if "lift" in res.info:
+                meta["lift"] = res.info["lift"]
             with torch.no_grad():
                 rest_v, rest_b = bm.rest_model(torch.as_tensor(res.params["phenotype"][:1]))
             m = bm.anny

@@ -22,6 +22,7 @@ import hashlib
 import os
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Optional, Sequence
 
@@ -207,12 +208,14 @@ def physics_for_bodies(body_vertices: np.ndarray, dominant_bone: np.ndarray, bon
                        object_vertices: np.ndarray, object_faces: np.ndarray, object_pose: Optional[np.ndarray] = None,
                        side: str = "R", friction: float = 1.0, cache_dir: Optional[Path] = None,
                        density: float = DENSITY, max_mass: float = MAX_MASS, ids: Optional[Sequence] = None,
-                       object_id: Optional[str] = None) -> list[dict]:
+                       object_id: Optional[str] = None, lift: Optional[dict] = None) -> list[dict]:
     """The physics tests for B grasps of one object (one CoACD decomposition for all).
 
     body_vertices (B, V, 3) world, at the grasp; dominant_bone (V,) indices into bone_labels;
     object_vertices (Vo, 3) world (at object_pose (4, 4), the object's placement; None: the
-    decomposition is cached in world coordinates), object_faces (Fo, 3); side 'R' | 'L': the hand.
+    decomposition is cached in world coordinates), object_faces (Fo, 3); side 'R' | 'L': the hand;
+    lift: {"height_m", "seconds"} of a generated lift (meta.json's "lift"): the lift test rises as
+    high and as fast (default PhysicsConfig's 10 cm in 0.5 s).
     -> B rows as physics_for_sequence's."""
     from saga.physics import PhysicsConfig
 
@@ -230,6 +233,8 @@ def physics_for_bodies(body_vertices: np.ndarray, dominant_bone: np.ndarray, bon
                              **base)) for i in ids]
     t_parts = time.perf_counter() - t0
     cfg = PhysicsConfig(friction=float(friction))
+    if lift:
+        cfg = replace(cfg, lift_m=float(lift["height_m"]), lift_s=float(lift["seconds"]))
     bones = grasp_bones(side)
     rows = []
     for b in range(B):
@@ -285,7 +290,8 @@ def _grasping_side(m: dict) -> str:
 
 
 def physics_for_sequence(m: dict, meta: dict, friction: float = 1.0, cache_dir: Optional[Path] = None) -> dict:
-    """Does the sequence's grasp hold? The static, squeeze and lift tests at its last frame.
+    """Does the sequence's grasp hold? The static, squeeze and lift tests at its grasp frame
+    (meta["grasp_frame"], else the last frame); a sequence with a generated lift is lift-tested along it.
 
     m: the arrays of motion.npz (synth.sequence_io.read_motion): body_vertices (T, V, 3),
        object_vertices (Vo, 3), object_faces (Fo, 3), object_pose (4, 4), right_hand_ids /
@@ -300,8 +306,11 @@ def physics_for_sequence(m: dict, meta: dict, friction: float = 1.0, cache_dir: 
     status: "ok", "no_mesh", "bad_mesh", "bad_input" (NaN or missing arrays), "exploded" (some test's
     simulation blew up; that test's own status says which) or "error"; tests that could not run are
     not held. Never raises."""
+    from synth.sequence_io import approach_view
+
     t0, c0 = time.perf_counter(), time.process_time()
     meta = meta or {}
+    m = approach_view(m, meta)  # the grasp frame is its last
     base = dict(id=meta.get("id"), object=meta.get("object"), friction=float(friction))
     try:
         row = _sequence_row(m, meta, friction, cache_dir, base)
@@ -329,7 +338,8 @@ def _sequence_row(m: dict, meta: dict, friction: float, cache_dir, base: dict) -
     if len(dom) != last.shape[0]:
         return _row(status="bad_input", reason=f"{len(dom)} skinning rows for {last.shape[0]} body vertices", **base)
     return physics_for_bodies(last[None], dom, labels, m["object_vertices"], m["object_faces"], m.get("object_pose"),
-                              _grasping_side(m), friction, cache_dir, ids=[base["id"]], object_id=base["object"])[0]
+                              _grasping_side(m), friction, cache_dir, ids=[base["id"]], object_id=base["object"],
+                              lift=meta.get("lift"))[0]
 
 
 def _finite(o):

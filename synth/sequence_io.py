@@ -8,7 +8,12 @@ library (all world frame, metres, z up):
   object_pose (4, 4) f64, object_points (2048, 3) / object_normals world, object_contact (2048,) f32,
   object_vertex_contact (Vo,) f32, marker_contact (143,) f32, body_contact (T, V) f16,
   foot_contact (T, 4) f32 [l_heel, l_toe, r_heel, r_toe], support_vertices / support_faces (world),
-  left_heel_ids, right_heel_ids, left_toe_ids, right_toe_ids, hand_vertex_ids, right_hand_ids i64, fps.
+  left_heel_ids, right_heel_ids, left_toe_ids, right_toe_ids, hand_vertex_ids, right_hand_ids i64, fps,
+  object_poses (T, 4, 4) f64 the object's pose per frame (object_pose until the grasp frame; with
+  `--lift` it then moves rigidly with the hand).
+meta.json's "grasp_frame" is the frame of the grasp (the approach's last); frames after it are the
+lift ("lift": seconds, height_m, frames). The grasp and motion metrics judge the approach
+(approach_view).
 """
 from __future__ import annotations
 
@@ -27,6 +32,15 @@ FIRST_PERSON_PRESET = "aria"  # 110 deg: shows the hands and the object (hololen
 FIRST_PERSON_PITCH_DEG = 25.0  # camera axis below the head's gaze direction
 THIRD_PERSON_SEED_OFFSET = 7  # the studio look's third-person viewpoint: generator seeded by seed + this
 GROUND_SIZE_M = 400.0  # the studio ground square: edges beyond the 100 m far clip, a straight horizon
+
+
+def _object_poses(res, pose: np.ndarray) -> np.ndarray:
+    """(T, 4, 4) the object's world pose per frame: `pose` moved by res.object_motion (a lift) if any."""
+    T = res.vertices.shape[0]
+    motion = getattr(res, "object_motion", None)
+    if motion is None:
+        return np.repeat(pose[None], T, 0)
+    return np.asarray(motion, np.float64) @ pose
 
 
 def motion_arrays(res, obj, placement, vsets: dict, faces: np.ndarray, fps: float,
@@ -51,6 +65,7 @@ def motion_arrays(res, obj, placement, vsets: dict, faces: np.ndarray, fps: floa
         object_vertex_contact=res.object_contact[nn].astype(np.float32),
         marker_contact=res.marker_contact.astype(np.float32), body_contact=res.body_contact.astype(np.float16),
         foot_contact=res.foot_contact.astype(np.float32),
+        object_poses=_object_poses(res, pose),
     )
     for k, v in res.params.items():
         arrays[f"param_{k}"] = np.asarray(v, np.float32)
@@ -65,6 +80,23 @@ def motion_arrays(res, obj, placement, vsets: dict, faces: np.ndarray, fps: floa
         arrays["support_faces"] = np.asarray(sm.faces, np.int32)
     arrays.update(extra or {})
     return {k: np.asarray(v) for k, v in arrays.items()}
+
+
+# motion.npz arrays with one row per frame (param_* too)
+TIME_ARRAYS = ("body_vertices", "joints", "bone_poses", "markers", "motion_markers", "body_contact", "foot_contact",
+               "object_poses")
+
+
+def approach_view(m: dict, meta: dict) -> dict:
+    """motion.npz arrays `m` up to and including the grasp frame (meta["grasp_frame"]); the same dict
+    when the sequence ends at its grasp (no lift)."""
+    g = meta.get("grasp_frame")
+    T = np.asarray(m["body_vertices"]).shape[0] if "body_vertices" in m else None
+    if g is None or T is None or int(g) >= T - 1:
+        return m
+    n = int(g) + 1
+    return {k: (np.asarray(v)[:n] if (k in TIME_ARRAYS or k.startswith("param_")) and np.ndim(v) and len(v) == T
+                else v) for k, v in m.items()}
 
 
 def sequence_meta(meta: dict, num_frames: int, fps: float) -> dict:
@@ -171,8 +203,9 @@ def scene_from_motion(m: dict, meta: dict, resolution: Optional[tuple[int, int]]
     if labels:
         kp["joints"] = (m["joints"], list(labels))
     scene = build_scene(
-        body_vertices=m["body_vertices"], body_faces=m["body_faces"], obj=obj, object_pose=m["object_pose"],
-        support=support, fps=float(m["fps"]), body_labels={"contact": m["body_contact"].astype(np.float32)},
+        body_vertices=m["body_vertices"], body_faces=m["body_faces"], obj=obj,
+        object_pose=m["object_poses"] if "object_poses" in m else m["object_pose"], support=support,
+        fps=float(m["fps"]), body_labels={"contact": m["body_contact"].astype(np.float32)},
         object_labels={"contact": m["object_vertex_contact"]}, body_vertex_segments=seg, keypoints=kp,
         skeleton=skel, cameras=cams, ground_size=float(meta.get("ground_size_m", GROUND_SIZE_M)),
         metadata={k: meta[k] for k in ("seed", "object", "placement", "models", "group", "id") if k in meta})

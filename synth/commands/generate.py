@@ -50,6 +50,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "images) or studio (the neutral grey scene, for user studies and comparisons); "
                         "every choice is seeded by the sequence and written to appearance.json and "
                         "annotations.json (docs/appearance.md)")
+    p.add_argument("--lift", type=float, metavar="SECONDS",
+                   help="after the grasp the hand lifts the object 15 cm over SECONDS (e.g. 0.5), the object "
+                        "moving rigidly with the hand, as the physics lift check moves it (default 0: the "
+                        "sequence ends at the grasp)")
     p.add_argument("--workers", type=int, help="local worker processes (default: one per core this process may use)")
     p.add_argument("--shard", help="I/N: this machine's share of a job array (whole placement groups)")
     p.add_argument("--executor", choices=CHOICES["executor"])
@@ -61,10 +65,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fail-on", dest="fail_on", action="append", help=argparse.SUPPRESS)
 
 
-# flags that set a key inside a section: dest -> (section, key)
+# flags that set a key inside a section: dest -> (section, ..., key)
 SECTION_FLAGS = {"render": ("render", "enabled"), "resolution": ("render", "resolution"), "spp": ("render", "spp"),
                  "denoise": ("render", "denoise"), "cameras": ("cameras", "names"),
-                 "appearance": ("appearance", "style")}
+                 "appearance": ("appearance", "style"), "lift": ("pipeline", "lift", "seconds")}
 NOT_CONFIG = {"config", "preset", "quality", "print_config", "command", "_command"}
 
 
@@ -79,8 +83,11 @@ def _flag_values(args) -> dict:
         elif k == "cameras":
             v = [c for c in v.split(",") if c]
         if k in SECTION_FLAGS:
-            section, key = SECTION_FLAGS[k]
-            values.setdefault(section, {})[key] = v
+            *sections, key = SECTION_FLAGS[k]
+            d = values
+            for section in sections:
+                d = d.setdefault(section, {})
+            d[key] = v
         else:
             values[k] = v
     return values
