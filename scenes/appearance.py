@@ -65,6 +65,12 @@ WALLS = {"plaster": 0.7, "tiles": 0.1, "panels": 0.1, "concrete": 0.1}
 OUTDOOR_GROUNDS = {"grass": 0.3, "asphalt": 0.25, "paving": 0.3, "concrete": 0.15}
 OBJECT_MATERIALS = {"plastic": 0.4, "painted_metal": 0.2, "ceramic": 0.2, "metal": 0.2}
 METALS = ("Al", "Cr", "Cu", "Au", "Ag")
+# furniture materials per part role (scenes.furniture.ROLES); the top of a pedestal is look["support"]
+FURNITURE_TOPS = {"wood": 0.5, "laminate": 0.2, "painted": 0.15, "stone": 0.15}
+FURNITURE_BODIES = {"match": 0.4, "painted": 0.35, "laminate": 0.25}  # match: the top's material
+FURNITURE_LEGS = {"metal": 0.35, "painted": 0.3, "match": 0.35}
+LAMINATES = {"white": (0.90, 0.90, 0.88), "light grey": (0.72, 0.72, 0.71), "beige": (0.82, 0.76, 0.64),
+             "anthracite": (0.22, 0.22, 0.23), "black": (0.06, 0.06, 0.06), "sage": (0.62, 0.68, 0.58)}
 
 
 def appearance_seed(meta: dict) -> int:
@@ -132,7 +138,38 @@ def sample_appearance(style: str, seed: int) -> dict:
                        {"kind": "painted", "color": _paint(rng), "roughness": round(_u(rng, (0.3, 0.8)), 3)})
     look["camera"] = {"third": {k: v for k, v in THIRD_PERSON.items()}, "seed": int(seeds[4])}
     look["exposure"] = {"target": round(_u(rng, (0.14, 0.24)), 4)}  # grey-card median, see render.exposure
+    look["furniture"] = _furniture_materials(np.random.default_rng(int(seeds[5])))  # its own stream: the rest unchanged
     return look
+
+
+def _furniture_materials(rng) -> dict:
+    """Materials of a furniture support's parts: top, body, legs, handles."""
+    def laminate():
+        name = str(rng.choice(list(LAMINATES)))
+        return {"kind": "laminate", "name": name, "color": list(LAMINATES[name]), "roughness": round(_u(rng, (0.15, 0.4)), 3)}
+
+    def painted():
+        return {"kind": "painted", "color": _paint(rng), "roughness": round(_u(rng, (0.3, 0.7)), 3)}
+
+    def metal():
+        return {"kind": "metal", "metal": str(rng.choice(["Al", "Cr"])), "roughness": round(_u(rng, (0.1, 0.4)), 3)}
+
+    k = _choice(rng, FURNITURE_TOPS)
+    top = ({"kind": "wood", "seed": int(rng.integers(0, 2 ** 31))} if k == "wood" else laminate() if k == "laminate"
+           else painted() if k == "painted" else {"kind": "stone", "seed": int(rng.integers(0, 2 ** 31)),
+                                                 "roughness": round(_u(rng, (0.2, 0.5)), 3)})
+    b = _choice(rng, FURNITURE_BODIES)
+    body = {"kind": "match"} if b == "match" else painted() if b == "painted" else laminate()
+    g = _choice(rng, FURNITURE_LEGS)
+    legs = metal() if g == "metal" else painted() if g == "painted" else {"kind": "match"}
+    handles = metal() if rng.uniform() < 0.7 else {"kind": "painted", "color": hsv_dark(rng), "roughness": 0.4}
+    return {"top": top, "body": body, "legs": legs, "handles": handles}
+
+
+def hsv_dark(rng) -> list[float]:
+    from scenes.textures import hsv
+
+    return hsv(rng.uniform(), rng.uniform(0.0, 0.3), rng.uniform(0.03, 0.2)).round(3).tolist()
 
 
 def look_for(meta: dict, style: Optional[str] = None) -> dict:
@@ -452,9 +489,10 @@ def apply_appearance(scene: AnimatedScene, look: dict, texture_dir=None) -> Anim
                 M[:3, 0] *= -1
             sky = np.array([0.75, 0.85, 1.0])
             lights.append(Light(kind="portal", intensity=PORTAL_RADIANCE, color=tuple(float(c) for c in sky), to_world=M, size=1.0))
+    support_kind = ((scene.metadata.get("placement") or {}).get("support") or {}).get("kind")
     for m in meshes:
         if m.segment == "support":
-            _support_material(m, look["support"], out)
+            _support_part_material(m, look, out, support_kind)
         elif m.segment == "object":
             _object_mat(m, look["object"])
         elif m.segment == "body":
@@ -465,6 +503,21 @@ def apply_appearance(scene: AnimatedScene, look: dict, texture_dir=None) -> Anim
     return scene
 
 
+def _support_part_material(m: MeshTrack, look: dict, out: Path, kind: Optional[str]) -> None:
+    """A support part's material: a pedestal takes look["support"]; a piece of furniture (kind: its
+    scene.metadata placement support kind) the material of the track's role (scenes.build.support_tracks
+    names) from look["furniture"], "match" meaning the top's."""
+    fur = look.get("furniture")
+    if fur is None or kind in (None, "pedestal"):
+        _support_material(m, look["support"], out)
+        return
+    role = m.name[len("support_"):] if m.name.startswith("support_") else "top"
+    s = fur.get(role, {"kind": "match"})
+    if s.get("kind") == "match":
+        s = fur["top"]
+    _support_material(m, s, out)
+
+
 def _support_material(m: MeshTrack, s: dict, out: Path) -> None:
     if s["kind"] == "wood":
         path, params = _texture("wood", s["seed"], out, "support")
@@ -472,7 +525,18 @@ def _support_material(m: MeshTrack, s: dict, out: Path) -> None:
         m.corner_uvs = box_corner_uvs(m.vertices, m.faces, params["repeat_m"] / 2)
         m.material = Material(color=(0.5, 0.4, 0.3), texture=path, roughness=0.5,
                               bsdf={"type": "principled", "roughness": 0.5, "specular": 0.4})
-    else:
+    elif s["kind"] == "stone":
+        path, params = _texture("concrete", s["seed"], out, "support")
+        s["texture"] = params
+        r = float(s["roughness"])
+        m.corner_uvs = box_corner_uvs(m.vertices, m.faces, params["repeat_m"] / 2)
+        m.material = Material(color=(0.5, 0.5, 0.5), texture=path, roughness=r,
+                              bsdf={"type": "principled", "roughness": r, "specular": 0.5})
+    elif s["kind"] == "metal":
+        r = float(s["roughness"])
+        m.material = Material(color=(0.8, 0.8, 0.8), roughness=r, bsdf={"type": "conductor", "material": s["metal"],
+                                                                           "roughness": r})
+    else:  # painted, laminate
         m.material = Material(color=tuple(float(c) for c in _linear(s["color"])), roughness=float(s["roughness"]),
                               bsdf={"type": "principled", "roughness": float(s["roughness"]), "specular": 0.5})
 

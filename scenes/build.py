@@ -79,6 +79,21 @@ def default_lights(center_xy: Sequence[float], cameras: Sequence[Camera] = ()) -
     return [Light(kind="area", intensity=8.0 * (z / 3.0) ** 2, to_world=L, size=2.0), Light(kind="env", intensity=0.4)]
 
 
+def support_tracks(support: Support, T: int) -> list[MeshTrack]:
+    """One rigid MeshTrack (segment "support") per material part of the support: the first is named
+    "support", the others "support_<role>" (scenes.furniture.ROLES: body, legs, handles)."""
+    V = np.asarray(support.mesh.vertices, np.float32)
+    out = []
+    for k, (role, F) in enumerate(support.part_faces()):
+        used, inv = np.unique(F, return_inverse=True)
+        shade = 1.0 if role in ("top", "body") else 0.55  # legs and handles darker in the plain look
+        out.append(MeshTrack(
+            name="support" if k == 0 else f"support_{role}", faces=inv.reshape(-1, 3).astype(np.int32),
+            vertices=V[used], transforms=_per_frame(support.transform, T, "support.transform"), segment="support",
+            material=Material(color=tuple(shade * c for c in SUPPORT_COLOR), roughness=0.7)))
+    return out
+
+
 def build_scene(
     body_vertices: np.ndarray,
     body_faces: np.ndarray,
@@ -116,11 +131,7 @@ def build_scene(
     meshes = [MeshTrack(name="ground", faces=gf, vertices=gv, segment="ground", uvs=guv,
                         material=Material(color=GROUND_COLOR, roughness=0.9))]
     if support is not None:
-        meshes.append(MeshTrack(
-            name="support", faces=np.asarray(support.mesh.faces, np.int32),
-            vertices=np.asarray(support.mesh.vertices, np.float32),
-            transforms=_per_frame(support.transform, T, "support.transform"), segment="support",
-            material=Material(color=SUPPORT_COLOR, roughness=0.7)))
+        meshes += support_tracks(support, T)
 
     textured = obj.visual_vertices is not None
     ov = obj.visual_vertices if textured else obj.vertices
@@ -160,4 +171,4 @@ def build_scene(
     return scene
 
 
-__all__ = ["build_scene", "default_lights", "ground_plane", "object_labels_to_vertices", "SKIN_TONE", "SEGMENT_IDS"]
+__all__ = ["build_scene", "support_tracks", "default_lights", "ground_plane", "object_labels_to_vertices", "SKIN_TONE", "SEGMENT_IDS"]

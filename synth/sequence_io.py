@@ -7,7 +7,9 @@ library (all world frame, metres, z up):
   param_<name> (T, ...) f32 body parameters, object_vertices (Vo, 3) f32 at its pose, object_faces (Fo, 3),
   object_pose (4, 4) f64, object_points (2048, 3) / object_normals world, object_contact (2048,) f32,
   object_vertex_contact (Vo,) f32, marker_contact (143,) f32, body_contact (T, V) f16,
-  foot_contact (T, 4) f32 [l_heel, l_toe, r_heel, r_toe], support_vertices / support_faces (world),
+  foot_contact (T, 4) f32 [l_heel, l_toe, r_heel, r_toe], support_vertices / support_faces (world; the
+  support's collision geometry is their axis-aligned box), support_face_part (F,) i8 per support face its
+  material part, an index into meta.json's placement.support.parts (furniture: top, body, legs, handles),
   left_heel_ids, right_heel_ids, left_toe_ids, right_toe_ids, hand_vertex_ids, right_hand_ids i64, fps,
   object_poses (T, 4, 4) f64 the object's pose per frame (object_pose until the grasp frame; with
   `--lift` it then moves rigidly with the hand).
@@ -78,6 +80,8 @@ def motion_arrays(res, obj, placement, vsets: dict, faces: np.ndarray, fps: floa
         sm = placement.support.world_mesh()
         arrays["support_vertices"] = np.asarray(sm.vertices, np.float32)
         arrays["support_faces"] = np.asarray(sm.faces, np.int32)
+        if placement.support.face_part is not None:  # per face: index into meta's placement.support.parts
+            arrays["support_face_part"] = np.asarray(placement.support.face_part, np.int8)
     arrays.update(extra or {})
     return {k: np.asarray(v) for k, v in arrays.items()}
 
@@ -162,18 +166,12 @@ def scene_from_motion(m: dict, meta: dict, resolution: Optional[tuple[int, int]]
     to texture_dir (None: a folder per look under scenes.textures.cache_dir())."""
     from scenes.build import build_scene
     from scenes.cameras import anny_head_frames, first_person_camera, third_person_camera
-    from scenes.placement import Support
     from scenes.scene import SEGMENT_IDS
-
-    import trimesh
 
     T = m["body_vertices"].shape[0]
     W, H = resolution or tuple(meta.get("resolution", (320, 240)))
     obj = _object_from_motion(m, meta)
-    support = None
-    if "support_vertices" in m:
-        support = Support(kind="pedestal", mesh=trimesh.Trimesh(m["support_vertices"], m["support_faces"], process=False),
-                          transform=np.eye(4), top_z=float(m["support_vertices"][:, 2].max()))
+    support = _support_from_motion(m, meta) if "support_vertices" in m else None
     V = m["body_vertices"].shape[1]
     seg = np.full(V, SEGMENT_IDS["body"], np.int32)
     if "right_hand_ids" in m:
@@ -343,20 +341,32 @@ class Sequence:
                 f"models={self.meta.get('models')})")
 
 
-def _placement_from_motion(m: dict, meta: dict):
-    from scenes.placement import Placement, Support
+def _support_from_motion(m: dict, meta: dict):
+    """The scenes.placement.Support of a saved sequence (world mesh, identity transform), with its
+    material parts when motion.npz has support_face_part."""
+    from scenes.placement import Support
 
     import trimesh
+
+    s = (meta.get("placement") or {}).get("support") or {}
+    fp = np.asarray(m["support_face_part"], np.int64) if "support_face_part" in m else None
+    parts = tuple(s.get("parts") or ("top",))
+    if fp is not None and fp.max(initial=0) >= len(parts):
+        parts = parts + tuple(f"part{i}" for i in range(len(parts), int(fp.max()) + 1))
+    dims = {k: v for k, v in s.items() if k not in ("kind", "top_z", "parts", "box")}
+    return Support(kind=s.get("kind", "pedestal"), mesh=trimesh.Trimesh(m["support_vertices"], m["support_faces"],
+                                                                         process=False),
+                   transform=np.eye(4), top_z=float(s.get("top_z", m["support_vertices"][:, 2].max())),
+                   parts=parts, face_part=fp, dims=dims)
+
+
+def _placement_from_motion(m: dict, meta: dict):
+    from scenes.placement import Placement
 
     p = meta.get("placement")
     if not p:
         raise ValueError("meta.json has no placement")
-    support = None
-    if "support_vertices" in m:
-        kind = (p.get("support") or {}).get("kind", "pedestal")
-        support = Support(kind=kind, mesh=trimesh.Trimesh(m["support_vertices"], m["support_faces"], process=False),
-                          transform=np.eye(4), top_z=float((p.get("support") or {}).get("top_z",
-                                                                                         m["support_vertices"][:, 2].max())))
+    support = _support_from_motion(m, meta) if "support_vertices" in m else None
     return Placement(transform=np.asarray(p["transform"], np.float64), height=float(p["height"]),
                      yaw=float(np.radians(p["yaw_deg"])), distance=float(p["distance"]),
                      bearing=float(np.radians(p["bearing_deg"])), position=np.asarray(p["position"], np.float64),

@@ -28,7 +28,7 @@ def test_defaults_are_the_former_constants():
     pl = d.placement
     assert (pl.height_range, pl.distance_range, pl.max_bearing_deg) == ((0.5, 1.7), (0.3, 1.1), 60.0)
     assert (pl.support, pl.support_gap, pl.body_radius, pl.clear_margin, pl.max_draws) == \
-        ("pedestal", 0.002, 0.25, 0.02, 50)
+        ("furniture", 0.002, 0.25, 0.02, 50)
     assert d.pipeline == PipelineConfig()
     assert (d.pipeline.infill_seed_stride, d.pipeline.retry_seed_stride) == (7919, 104729)
     assert d.pipeline.grasp_opt == GraspOptConfig() and d.pipeline.grasp_synth == SynthConfig()
@@ -112,7 +112,7 @@ def test_print_config_reads_back(tmp_path, capsys):
     ("spp = 4\n", "key 'spp' is now [render] spp"),
     ("[pipeline]\nframes = 30\n", "key 'pipeline.frames' is set by the run (the top-level frames)"),
     ('[pipeline.grasp_synth]\ndevice = "cuda"\n', "key 'pipeline.grasp_synth.device' is set by the run"),
-    ('[placement]\nsupport = "box"\n', "placement support 'box': expected 'pedestal', 'table' or none"),
+    ('[placement]\nsupport = "box"\n', "placement support 'box': expected 'furniture', 'table', 'pedestal' or none"),
     ('[cameras]\nnames = ["side"]\n', "cameras names ['side']: expected some of first, third"),
     ('grasp_source = "magic"\n', "grasp_source 'magic': expected one of auto, vae, bootstrap"),
     ("count = 1\n[render\n", "not valid TOML"),

@@ -102,7 +102,7 @@ def test_support_under_object(objs, kind):
 
 def test_support_near_start_flag(objs):
     rng = np.random.default_rng(3)
-    ps = [sample_placement(rng, objs["mug"]) for _ in range(300)]
+    ps = [sample_placement(rng, objs["mug"], support="pedestal") for _ in range(300)]
     for p in ps:
         if p.distance < 0.15:
             assert p.support_near_start
@@ -114,7 +114,7 @@ def test_make_support_errors():
     with pytest.raises(ValueError, match="too close to the ground"):
         make_support(np.zeros((4, 2)), 0.0)
     with pytest.raises(ValueError, match="unknown support kind"):
-        make_support(np.zeros((4, 2)), 0.5, kind="shelf")
+        make_support(np.zeros((4, 2)), 0.5, kind="sofa")
 
 
 def test_phenotype_sampler():
@@ -138,7 +138,7 @@ def test_flat_objects_overhang_their_pedestal():
     from scenes.placement import sample_placement
 
     plate = load_builtin(ids=["plate"])[0]
-    pl = sample_placement(np.random.default_rng(0), plate)
+    pl = sample_placement(np.random.default_rng(0), plate, support="pedestal")
     sup = pl.support.world_mesh().bounds
     obj_xy = plate.vertices[:, :2] @ pl.transform[:2, :2].T + pl.transform[:2, 3]
     # the rim reaches beyond the pedestal on every side, so fingers fit under it

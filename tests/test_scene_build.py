@@ -34,7 +34,7 @@ def _body():
 def _scene(mug, **kw):
     bv, bf = _body()
     rng = np.random.default_rng(0)
-    pl = sample_placement(rng, mug)
+    pl = sample_placement(rng, mug, support="pedestal")  # one part (furniture: tests/test_furniture.py)
     cams = [
         third_person_camera(rng, np.concatenate([bv, np.tile(pl.position, (T, 1, 1))], 1), 320, 240),
         first_person_camera(bv[:, :, :].max(1) * [0, 1, 1], np.tile([0, -1.0, 0], (T, 1)), np.tile([0, 0, 1.0], (T, 1))),

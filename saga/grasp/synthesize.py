@@ -391,6 +391,9 @@ def _try_oppose(kind, gobj, R, t, i: int, rng, frames, support_top, support_box)
     return kind, i, Rw, tw, palm, a, fr["closure"]
 
 
+STANCE_CLEARANCE = 0.12  # m: a stance root this close to the support's box stands in the furniture
+
+
 def sample_candidate(gobj: GraspObject, pose: np.ndarray, support_top: Optional[float], rng, cfg: SynthConfig,
                      frames, tries: int = 200, support_box: Optional[np.ndarray] = None,
                      stand_near: Optional[np.ndarray] = None) -> Optional[Candidate]:
@@ -401,9 +404,11 @@ def sample_candidate(gobj: GraspObject, pose: np.ndarray, support_top: Optional[
     quality filter to choose from).
     support_box (2, 3) world AABB: points that overhang it by 1 cm are reachable from below too.
     stand_near (2,) world xy (the motion's start): a stance on that side of the object is drawn
-    when one exists within `tries` (else the first one found on the other side)."""
+    when one exists within `tries` (else the first one found on the other side).
+    A stance whose root stands within STANCE_CLEARANCE of the support box (the body would stand in
+    a table or shelf unit) is taken only when no other is found."""
     R, t = pose[:3, :3].astype(np.float64), pose[:3, 3].astype(np.float64)
-    fallback = None
+    fallback = blocked = None
     plans = grasp_plans(gobj)
     if len(plans) > 1 and rng.uniform() < cfg.other_type_rate:  # a batch's candidates are not all of one type
         plans = plans[1:]
@@ -432,13 +437,17 @@ def sample_candidate(gobj: GraspObject, pose: np.ndarray, support_top: Optional[
             right = np.array([-facing[1], facing[0]]) * -1.0  # body's right: facing rotated -90 deg
             root_xy = tw[:2] - facing * rng.uniform(0.35, 0.55) - right * 0.17
             c = Candidate(kind_, i, float(gobj.thickness[i]), Rw, tw, palm, a, root_xy, yaw, closure)
+            if support_box is not None and np.all((root_xy > np.asarray(support_box)[0, :2] - STANCE_CLEARANCE)
+                                                  & (root_xy < np.asarray(support_box)[1, :2] + STANCE_CLEARANCE)):
+                blocked = blocked or c
+                continue
             if stand_near is not None and (root_xy - t[:2]) @ (np.asarray(stand_near, np.float64)[:2] - t[:2]) <= 0:
                 fallback = fallback or c
                 continue
             return c
         if fallback is not None:
             return fallback
-    return fallback
+    return fallback or blocked
 
 
 def _rot2(a):
