@@ -359,8 +359,44 @@ class Pipeline:
         raise ValueError(f"unknown motion_source {self.cfg.motion_source!r} (vae, linear)")
 
     # ------------------------------------------------------------------ all
-    def run(self, inp: PipelineInputs, n: int = 1, seed: int = 0) -> list:
-        """-> one SampleResult per sample, or a GraspFailed in its place (the others go on)."""
+    def run(self, inp: PipelineInputs, n: int = 1, seed: int = 0, hand: str = "right") -> list:
+        """-> one SampleResult per sample, or a GraspFailed in its place (the others go on).
+
+        hand "left": the right-hand pipeline runs in the world mirrored in the vertical plane through
+        the start position (x = start x; saga.mirror) and every result is mirrored back, so the left
+        hand grasps with the same synthesizer, optimizers and checks."""
+        if hand == "right":
+            return self._run(inp, n, seed)
+        if hand != "left":
+            raise ValueError(f"hand {hand!r}: expected 'right' or 'left'")
+        from saga.mirror import mirror_grasp_object, mirror_inputs
+
+        x0 = float(inp.start_xy[0])
+        gobj = None if inp.grasp_object is None else mirror_grasp_object(inp.grasp_object)
+        out = self._run(mirror_inputs(inp, x0, gobj), n, seed)
+        world = inp.geometry(1, self.bm.device)
+        return [r if isinstance(r, Exception) else self._mirror_result(r, world, x0) for r in out]
+
+    def _mirror_result(self, r: SampleResult, world: ObjectGeometry, x0: float) -> SampleResult:
+        """A result of the mirrored world seen in the real one: bodies, targets and labels mirrored,
+        the geometric checks redone against the real object."""
+        from saga.mirror import BodyMirror, mirror_points, mirror_rigid
+
+        if getattr(self, "_mirror", None) is None:
+            self._mirror = BodyMirror(self.bm)
+        M = self._mirror
+        params = M.params(BodyParams.from_numpy(r.params, device=self.bm.device), x0)
+        target = mirror_points(r.motion_markers, x0)[:, M.marker_perm(self.motion_markers.vertex_ids)]
+        mc = r.marker_contact[M.marker_perm(self.grasp_markers.vertex_ids)]
+        fc = r.foot_contact[:, [2, 3, 0, 1]]  # [l_heel, l_toe, r_heel, r_toe]
+        motion = None if r.object_motion is None else mirror_rigid(r.object_motion, x0)
+        out = self._finish(world, params, torch.as_tensor(target), mc, r.object_contact, torch.as_tensor(fc),
+                           object_motion=motion, grasp_frame=r.grasp_frame)
+        out.quality = {**r.quality, **out.quality}  # the geometric checks redone, the others (support depth) kept
+        out.timings, out.info, out.grasp_frame, out.object_motion = r.timings, r.info, r.grasp_frame, motion
+        return out
+
+    def _run(self, inp: PipelineInputs, n: int, seed: int) -> list:
         torch.manual_seed(seed)
         bm = self.bm
         timings: dict[str, float] = {}
@@ -442,20 +478,16 @@ class Pipeline:
         target = torch.cat([torch.as_tensor(res.motion_markers), m79.cpu()])
         fc = torch.as_tensor(res.foot_contact)
         fc = torch.cat([fc, fc[-1:].expand(len(hand_motion), -1)])
-        out = self._finish(world, BodyParams.cat([params.detach(), lp]), target, mc, oc, fc, object_motion=motion)
+        out = self._finish(world, BodyParams.cat([params.detach(), lp]), target, mc, oc, fc, object_motion=motion,
+                           grasp_frame=T - 1)
         out.grasp_frame, out.object_motion = T - 1, motion
-        # the grasp's own checks stay those of the grasp frame; the lift's last frame is judged apart
-        q_last = out.quality
-        out.quality = {**res.quality, "lift_contact": q_last["last_contact"],
-                       "lift_penetration_cm": q_last["last_penetration_cm"],
-                       "max_hand_step_cm": max(res.quality["max_hand_step_cm"], q_last["max_hand_step_cm"])}
         return out, {**info, "seconds": self.cfg.lift.seconds, "height_m": self.cfg.lift.height}
 
     @torch.no_grad()
     def _finish(self, world: ObjectGeometry, params: BodyParams, target, mc, oc, foot_contact,
-                object_motion: Optional[np.ndarray] = None) -> SampleResult:
+                object_motion: Optional[np.ndarray] = None, grasp_frame: int = -1) -> SampleResult:
         """object_motion: (T, 4, 4) the object's world motion from its placement per frame (a lift):
-        the body's distances are taken to the moved object."""
+        the body's distances are taken to the moved object; grasp_frame: the frame the grasp checks judge."""
         bm = self.bm
         out = bm(params, full=True, marker_ids=torch.as_tensor(self.grasp_markers.vertex_ids))
         v = out.vertices
@@ -465,7 +497,7 @@ class Pipeline:
             Mi = torch.as_tensor(np.linalg.inv(object_motion), dtype=v.dtype, device=v.device)
             sd = world.query(torch.einsum("tij,tvj->tvi", Mi[:, :3, :3], v) + Mi[:, None, :3, 3])
         body_contact = (1 - sd.clamp(min=0) / (2 * self.cfg.contact_threshold)).clamp(0, 1)
-        q = quality(v, sd, self.vsets, self.cfg.contact_threshold)
+        q = quality(v, sd, self.vsets, self.cfg.contact_threshold, grasp_frame)
         return SampleResult(
             params=params.numpy(), vertices=v.cpu().numpy().astype(np.float32), joints=out.joints.cpu().numpy(),
             bone_poses=out.bone_poses.cpu().numpy(), markers=out.markers.cpu().numpy(),
@@ -486,18 +518,25 @@ def support_depth(vertices: np.ndarray, support_box: Optional[np.ndarray]) -> fl
     return support_penetration(vertices, np.asarray(support_box, np.float64))["support_depth_cm"] / 100.0
 
 
-def quality(v: torch.Tensor, sd: torch.Tensor, vsets: dict, contact_threshold: float) -> dict[str, float]:
+def quality(v: torch.Tensor, sd: torch.Tensor, vsets: dict, contact_threshold: float,
+            grasp_frame: int = -1) -> dict[str, float]:
     """Cheap per-sequence checks (the full metrics are saga.metrics / synth eval).
 
-    v (T, V, 3) vertices, sd (T, V) signed distance to the object."""
+    v (T, V, 3) vertices, sd (T, V) signed distance to the object; the last_* checks are those of
+    the grasp frame, the lift_* ones (when frames follow it: a lift) those of the last frame."""
     hand = torch.cat([vsets["right_hand"], vsets["left_hand"]])
     feet = torch.cat([vsets["left_foot"], vsets["right_foot"]])
-    last = sd[-1]
+    g = grasp_frame % v.shape[0]
+    last = sd[g]
     jumps = (v[1:, hand] - v[:-1, hand]).norm(dim=-1).max()
-    return {
+    out = {
         "last_contact": float((last < contact_threshold).any()),
         "last_penetration_cm": float((-last).clamp(min=0).max() * 100),
-        "last_feet_height_cm": float(v[-1, feet, 2].min().abs() * 100),
+        "last_feet_height_cm": float(v[g, feet, 2].min().abs() * 100),
         "max_hand_step_cm": float(jumps * 100),
         "min_body_z_cm": float(v[..., 2].min() * 100),
     }
+    if g < v.shape[0] - 1:
+        out["lift_contact"] = float((sd[-1] < contact_threshold).any())
+        out["lift_penetration_cm"] = float((-sd[-1]).clamp(min=0).max() * 100)
+    return out

@@ -129,7 +129,8 @@ class RenderConfig:
 
 
 CHOICES = {"grasp_source": ("auto", "vae", "bootstrap"), "motion_source": ("auto", "vae", "linear"),
-           "usd": ("skel", "points", "none"), "executor": ("local", "ray"), "log_format": ("text", "json")}
+           "usd": ("skel", "points", "none"), "executor": ("local", "ray"), "log_format": ("text", "json"),
+           "hand": ("right", "left", "auto")}
 
 
 @dataclass
@@ -148,6 +149,7 @@ class GenerateConfig:
     device: str = "cpu"  # torch device of the optimizers: cpu or cuda[:N]
     grasp_source: str = "auto"  # vae (WholeGrasp-VAE + GraspPose-Opt), bootstrap, or auto (its weights record says)
     motion_source: str = "auto"  # vae (MotionFill-VAE), linear, or auto (vae when its weights are shipped)
+    hand: str = "right"  # the grasping hand: right, left, or auto (the hand on the object's side of the start facing)
     placement_attempts: int = 3  # placements drawn for a group before its samples are recorded as failed
     usd: str = "skel"  # USD export of each sequence: skel (UsdSkel rig), points (point cache) or none
     placement: PlacementConfig = field(default_factory=_placement)

@@ -176,7 +176,8 @@ def compute_sequences(cfg: GenerateConfig, group: int, objs: list, indices: Opti
                              support_box=box, phenotypes=phen, grasp_object=gobj,
                              mesh_vertices=obj.vertices, mesh_faces=obj.faces)
         torch.manual_seed(seed)
-        results = pipe.run(inp, n=len(group_indices), seed=seed)
+        hand = grasping_hand(cfg.hand, placement)
+        results = pipe.run(inp, n=len(group_indices), seed=seed, hand=hand)
         # a placement where no sample can be grasped is redrawn (same generator: deterministic)
         if not all(isinstance(r, GraspFailed) for r in results):
             break
@@ -195,7 +196,7 @@ def compute_sequences(cfg: GenerateConfig, group: int, objs: list, indices: Opti
                 "id": sequence_id(i), "index": i, "group": f"g{group:05d}", "seed": int(cfg.seed), "sample_seed": seed,
                 "sample": i - group * k, "object": obj.id, "object_source": obj.source, "placement": placement.to_json(),
                 "start_pose": pose_name, "models": sources, "placement_attempt": attempt, "quality": res.quality, "timings": res.timings,
-                "grasp_type": _grasp_type(res, group_indices.index(i)),
+                "grasp_type": _grasp_type(res, group_indices.index(i)), "hand": hand,
                 "grasp_frame": res.grasp_frame % res.vertices.shape[0],
                 "bone_labels": list(bm.bone_labels), "bone_parents": list(bm.bone_parents),
                 "marker_names": list(pipe.grasp_markers.names), "resolution": list(cfg.render.resolution),
@@ -218,6 +219,14 @@ def compute_sequences(cfg: GenerateConfig, group: int, objs: list, indices: Opti
             exc.traceback = traceback.format_exc()
             out.append((i, exc))
     return out
+
+
+def grasping_hand(choice: str, placement) -> str:
+    """"right" or "left": `--hand`, where auto takes the hand on the object's side of the start
+    facing (its bearing counter-clockwise from the facing direction is the body's left)."""
+    if choice == "auto":
+        return "left" if placement.bearing > 0 else "right"
+    return choice
 
 
 def _grasp_type(res, j: int):

@@ -50,6 +50,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "images) or studio (the neutral grey scene, for user studies and comparisons); "
                         "every choice is seeded by the sequence and written to appearance.json and "
                         "annotations.json (docs/appearance.md)")
+    p.add_argument("--hand", choices=CHOICES["hand"],
+                   help="the grasping hand: right (default), left, or auto (the hand on the object's side as "
+                        "the body starts towards it); recorded in meta.json")
     p.add_argument("--lift", type=float, metavar="SECONDS",
                    help="after the grasp the hand lifts the object 15 cm over SECONDS (e.g. 0.5), the object "
                         "moving rigidly with the hand, as the physics lift check moves it (default 0: the "
