@@ -27,19 +27,27 @@ from saga.objgeom import ObjectGeometry, aabb_sdf
 
 
 def _pick_candidates(lab: dict, valid: np.ndarray, n: int, c: int,
-                     near: Optional[np.ndarray] = None) -> tuple[np.ndarray, dict]:
+                     near: Optional[np.ndarray] = None, drawn: Optional[np.ndarray] = None) -> tuple[np.ndarray, dict]:
     """Sample i owns candidate rows i*c..i*c+c-1: keep the accepted one with the least
     interpenetration (depth cm + volume cm^3), else the least bad (in contact, then the least
     interpenetration). near (m,) bool, optional: the candidate's stance is on the start's side of
     the object; among accepted candidates these come first (see `_near_side`).
+    drawn (m,) bool, optional (default `valid`): candidates that exist but are not valid (the
+    synthesizer's IK left their wrist off the planned grasp) are kept when accepted and no valid
+    one is: the reach limit had failed 6 of 22 YCB placements whose unreached grasps pass the
+    filter, and 3 of those 4 hold and lift in MuJoCo (docs/benchmarks/naturalness.md).
     lab: saga.grasp.labels.grasp_labels of all rows.
     -> (picked row per sample (n,), info with accepted / reason per sample)."""
+    drawn = valid if drawn is None else np.asarray(drawn, bool) | valid
     ok = lab["accepted"] & valid
+    spare = lab["accepted"] & drawn & ~valid
     near = np.zeros(len(ok), bool) if near is None else np.asarray(near, bool)
-    score = ok * 100.0 + (ok & near) * 20.0 + lab["contact"] * 10.0 - lab["depth_cm"] - lab["volume_cm3"]
+    score = (ok * 100.0 + spare * 50.0 + ((ok | spare) & near) * 20.0 + lab["contact"] * 10.0
+             - lab["depth_cm"] - lab["volume_cm3"])
     pick = np.array([i * c + int(np.argmax(score[i * c:(i + 1) * c])) for i in range(n)])
+    ok = ok | spare
     info = {"accepted": ok[pick].tolist(),
-            "reason": [str(lab["reason"][j]) if valid[j] else "no_candidate" for j in pick],
+            "reason": [str(lab["reason"][j]) if drawn[j] else "no_candidate" for j in pick],
             "candidates": c, "accepted_candidates": int(ok.sum()), "near_side": near[pick].tolist()}
     return pick, info
 
@@ -281,9 +289,10 @@ class Pipeline:
             params, cands, info = synthesize_batch(self.bm, inp.grasp_object, poses, boxes, phen, rng, cfg, near_xy)
             lab = grasp_labels(self.bm, params, info["geom"], keep_vertices=True)
             valid = info["valid"].cpu().numpy()
-            self._check_body_volume(lab, lab.pop("vertices"), inp, valid)
+            drawn = np.array([k is not None for k in cands])
+            self._check_body_volume(lab, lab.pop("vertices"), inp, drawn)
             near = _near_side(self.bm, params, inp.start_xy, inp.pose[:2, 3]) if self.cfg.prefer_near_side else None
-            pick, gi = _pick_candidates(lab, valid, n, c, near)
+            pick, gi = _pick_candidates(lab, valid, n, c, near, drawn)
             t["grasp"] = 0.0
             t["grasp_opt"] = time.perf_counter() - t0
             gi["kind"] = [None if cands[j] is None else cands[j].kind for j in pick]
