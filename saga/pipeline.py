@@ -406,6 +406,12 @@ class Pipeline:
         return out
 
     def _run(self, inp: PipelineInputs, n: int, seed: int) -> list:
+        if self.cfg.grasp_source == "bootstrap" and inp.grasp_object is not None:
+            from saga.grasp.synthesize import one_hand_problem
+
+            why = one_hand_problem(inp.grasp_object)
+            if why:
+                return [GraspFailed(why) for _ in range(n)]
         torch.manual_seed(seed)
         bm = self.bm
         timings: dict[str, float] = {}

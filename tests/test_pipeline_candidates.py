@@ -26,3 +26,19 @@ def test_an_accepted_unreached_candidate_is_kept_only_when_no_reached_one_is_acc
     lab = _lab([True, False, False], [0.0, 0.0, 0.0])
     pick, info = _pick_candidates(lab, np.zeros(3, bool), 1, 3, drawn=np.array([False, True, True]))
     assert info["accepted"] == [False]
+
+
+def test_an_object_too_big_for_one_hand_is_said_so_instead_of_grasped():
+    import pytest
+    import trimesh
+
+    from saga.grasp.synthesize import one_hand_problem, prepare_object
+    from saga.pipeline import GraspFailed
+    from synth.api import generate_sequence, load_object
+
+    assert one_hand_problem(prepare_object(load_object("soup_can"))) is None
+    box = trimesh.creation.box(extents=(0.4, 0.4, 0.4))
+    why = one_hand_problem(prepare_object(load_object(box)))
+    assert why and "too big for one hand" in why and "40 cm through" in why
+    with pytest.raises(GraspFailed, match="too big for one hand"):
+        generate_sequence(box, seed=1, config={"preset": "fast", "frames": 16})

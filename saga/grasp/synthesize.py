@@ -261,6 +261,18 @@ class Candidate:
     closure: float = 0.0  # the hand's start closure (see hand_preshape)
 
 
+def one_hand_problem(gobj: GraspObject) -> Optional[str]:
+    """Why one hand cannot hold the object (None when it can): no grasp type of grasp_plans has a
+    site, so every part is thicker than a hand spans (9 cm) and it has no handle, rim or wrap site.
+    Two-hand grasps are not made."""
+    if grasp_plans(gobj):
+        return None
+    ext = ", ".join(f"{100 * e:.0f}" for e in gobj.shape.extents)
+    thin = np.min(gobj.thickness[np.isfinite(gobj.thickness)], initial=np.inf)
+    return (f"{gobj.id} is too big for one hand: extents {ext} cm, its thinnest part {100 * thin:.0f} cm "
+            f"through, no handle or rim (two-hand grasps are not made)")
+
+
 def grasp_plans(gobj: GraspObject) -> list[tuple[str, np.ndarray, np.ndarray]]:
     """The object's grasp types in order of preference, each with its sites and their weights:
     [(kind, point ids (S,), probabilities (S,))]. A handle or grip is wrapped first; then a flat
