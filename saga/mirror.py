@@ -120,16 +120,25 @@ class BodyMirror:
                          right_hand=hands[:, nh:], eyes=eyes)
 
 
+def mirror_sdf(sdf):
+    """An object-frame signed distance seen in the mirror x -> -x: an SDFGrid flipped along x (exact),
+    any other callable (B, N, 3) -> (B, N) wrapped."""
+    if hasattr(sdf, "values"):
+        from saga.geometry import SDFGrid
+
+        lo = sdf.lo.clone()
+        lo[0] = -sdf.hi[0]
+        return SDFGrid(sdf.values.flip(0), lo, sdf.spacing)
+    flip = torch.tensor([-1.0, 1.0, 1.0])
+    return lambda q: sdf(q * flip.to(q))
+
+
 def mirror_grasp_object(gobj):
     """A saga.grasp.synthesize.GraspObject's mirror image in its own frame (x -> -x): mesh (faces
     turned to keep the normals outward), label points (same order), SDF grid (flipped), shape."""
-    from saga.geometry import SDFGrid
     from saga.grasp.shape import analyze_shape
 
-    sdf = gobj.sdf
-    lo = sdf.lo.clone()
-    lo[0] = -sdf.hi[0]
-    grid = SDFGrid(sdf.values.flip(0), lo, sdf.spacing)
+    grid = mirror_sdf(gobj.sdf)
     pts, nrm = gobj.points @ SX.astype(np.float32), gobj.normals @ SX.astype(np.float32)
     return dataclasses.replace(gobj, vertices=gobj.vertices @ SX.astype(np.float32),
                                faces=np.ascontiguousarray(gobj.faces[:, ::-1]), points=pts, normals=nrm,
@@ -142,19 +151,10 @@ def mirror_inputs(inp: Any, x0: float, grasp_object=None):
     GraspObject (mirror_grasp_object of inp.grasp_object) when the bootstrap synthesizer grasps;
     its SDF then serves the pipeline too."""
     f32 = SX.astype(np.float32)
-    sdf = inp.sdf
     if grasp_object is not None:
         sdf = grasp_object.sdf
-    elif hasattr(sdf, "values"):
-        from saga.geometry import SDFGrid
-
-        lo = sdf.lo.clone()
-        lo[0] = -sdf.hi[0]
-        sdf = SDFGrid(sdf.values.flip(0), lo, sdf.spacing)
-    elif sdf is not None:
-        inner = sdf
-        flip = torch.tensor([-1.0, 1.0, 1.0])
-        sdf = lambda q: inner(q * flip.to(q))  # noqa: E731
+    else:
+        sdf = None if inp.sdf is None else mirror_sdf(inp.sdf)
     sx, sy = inp.start_xy
     fx, fy = inp.start_facing
     return dataclasses.replace(
@@ -167,4 +167,4 @@ def mirror_inputs(inp: Any, x0: float, grasp_object=None):
 
 
 __all__ = ["BodyMirror", "mate", "mirror_box", "mirror_grasp_object", "mirror_inputs", "mirror_object_pose",
-           "mirror_points", "mirror_rigid", "world_mirror"]
+           "mirror_points", "mirror_rigid", "mirror_sdf", "world_mirror"]
