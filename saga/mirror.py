@@ -163,7 +163,8 @@ def mirror_inputs(inp: Any, x0: float, grasp_object=None):
         support_box=None if inp.support_box is None else mirror_box(np.asarray(inp.support_box), x0),
         start_xy=(2.0 * x0 - sx, sy), start_facing=(-fx, fy), grasp_object=grasp_object,
         mesh_vertices=None if inp.mesh_vertices is None else np.asarray(inp.mesh_vertices) @ f32,
-        mesh_faces=None if inp.mesh_faces is None else np.ascontiguousarray(np.asarray(inp.mesh_faces)[:, ::-1]))
+        mesh_faces=None if inp.mesh_faces is None else np.ascontiguousarray(np.asarray(inp.mesh_faces)[:, ::-1]),
+        convex_parts=None if inp.convex_parts is None else [np.asarray(p) @ f32 for p in inp.convex_parts])
 
 
 __all__ = ["BodyMirror", "mate", "mirror_box", "mirror_grasp_object", "mirror_inputs", "mirror_object_pose",

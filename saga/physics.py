@@ -37,9 +37,13 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-__all__ = ["PhysicsConfig", "mass_properties", "simulate_grasp", "hand_hulls", "cosine_ramp"]
+__all__ = ["PhysicsConfig", "mass_properties", "simulate_grasp", "hand_hulls", "cosine_ramp", "grasp_bones",
+           "placed_object", "simulate_body_grasp", "held_tests"]
 
 GRAVITY = 9.81
+DENSITY = 500.0  # kg/m^3: about the mean of household objects (YCB can 0.55 kg, Rubik's cube 0.09 kg here)
+MAX_MASS = 1.0  # kg: a one-hand grasp; a denser or bigger object is made lighter, not left out
+FOREARM_BONES = ("lowerarm01", "lowerarm02")
 HAND_GROUP, OBJECT_GROUP = 2, 1  # contype/conaffinity bits: hulls collide with the object only
 
 
@@ -117,6 +121,41 @@ def hand_hulls(vertices: np.ndarray, dominant_bone: np.ndarray, bone_labels: Seq
             out.append(p)
             names.append(name)
     return out, names
+
+
+def grasp_bones(side: str = "R") -> tuple[str, ...]:
+    """The hand's and forearm's bone names (side 'R' or 'L'): the bones `hand_hulls` models."""
+    from saga.body.model import HAND_BONES
+
+    return (f"wrist.{side}", *HAND_BONES[side], *(f"{b}.{side}" for b in FOREARM_BONES))
+
+
+def placed_object(parts: Sequence[np.ndarray], vertices: np.ndarray, faces: np.ndarray,
+                  pose: Optional[np.ndarray] = None, density: float = DENSITY, max_mass: float = MAX_MASS
+                  ) -> tuple[list[np.ndarray], dict]:
+    """The object at its placement: convex parts (Ni, 3) and mesh vertices (V, 3), faces (F, 3),
+    all in the object's own frame, moved by pose (4, 4) (None: identity).
+    -> (world parts, mass_properties with com and inertia in the world)."""
+    pose = np.eye(4) if pose is None else np.asarray(pose, np.float64)
+    R, t = pose[:3, :3], pose[:3, 3]
+    mp = mass_properties(vertices, faces, density, max_mass, parts=parts)
+    world = [np.asarray(p, np.float64) @ R.T + t for p in parts]
+    return world, {**mp, "com": R @ mp["com"] + t, "inertia": R @ mp["inertia"] @ R.T}
+
+
+def simulate_body_grasp(vertices: np.ndarray, dominant_bone: np.ndarray, bone_labels: Sequence[str],
+                        parts: Sequence[np.ndarray], mp: dict, side: str = "R",
+                        cfg: "PhysicsConfig" = None) -> dict:
+    """simulate_grasp for a posed body: vertices (V, 3) world, dominant_bone (V,) indices into
+    bone_labels, the object's world parts and mass properties (placed_object); side: the hand."""
+    hulls, names = hand_hulls(vertices, dominant_bone, bone_labels, grasp_bones(side))
+    return simulate_grasp(hulls, [n.startswith("finger") for n in names], parts, mp["mass"], mp["com"],
+                          mp["inertia"], cfg or PhysicsConfig())
+
+
+def held_tests(res: dict) -> int:
+    """How many of the static, squeeze and lift tests a simulate_grasp result holds (0-3)."""
+    return sum(bool(res.get(k, {}).get("held")) for k in ("static", "squeeze", "lift"))
 
 
 def _solid(points: np.ndarray, min_volume: float) -> bool:

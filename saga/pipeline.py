@@ -27,7 +27,8 @@ from saga.objgeom import ObjectGeometry, aabb_sdf
 
 
 def _pick_candidates(lab: dict, valid: np.ndarray, n: int, c: int,
-                     near: Optional[np.ndarray] = None, drawn: Optional[np.ndarray] = None) -> tuple[np.ndarray, dict]:
+                     near: Optional[np.ndarray] = None, drawn: Optional[np.ndarray] = None,
+                     holds: Optional[np.ndarray] = None) -> tuple[np.ndarray, dict]:
     """Sample i owns candidate rows i*c..i*c+c-1: keep the accepted one with the least
     interpenetration (depth cm + volume cm^3), else the least bad (in contact, then the least
     interpenetration). near (m,) bool, optional: the candidate's stance is on the start's side of
@@ -36,19 +37,29 @@ def _pick_candidates(lab: dict, valid: np.ndarray, n: int, c: int,
     synthesizer's IK left their wrist off the planned grasp) are kept when accepted and no valid
     one is: the reach limit had failed 6 of 22 YCB placements whose unreached grasps pass the
     filter, and 3 of those 4 hold and lift in MuJoCo (docs/benchmarks/naturalness.md).
+    holds (m,) int 0-3, optional: the physics tests (static, squeeze, lift) the candidate holds
+    (saga.physics.held_tests); among accepted candidates the more held, the better, before the
+    near side (a grasp that drops the object is worse than a walk around it).
     lab: saga.grasp.labels.grasp_labels of all rows.
     -> (picked row per sample (n,), info with accepted / reason per sample)."""
     drawn = valid if drawn is None else np.asarray(drawn, bool) | valid
     ok = lab["accepted"] & valid
     spare = lab["accepted"] & drawn & ~valid
     near = np.zeros(len(ok), bool) if near is None else np.asarray(near, bool)
-    score = (ok * 100.0 + spare * 50.0 + ((ok | spare) & near) * 20.0 + lab["contact"] * 10.0
+    holds = np.zeros(len(ok)) if holds is None else np.asarray(holds, np.float64)
+    score = (ok * 100.0 + spare * 50.0 + (ok | spare) * (near * 20.0 + holds * 12.0) + lab["contact"] * 10.0
              - lab["depth_cm"] - lab["volume_cm3"])
     pick = np.array([i * c + int(np.argmax(score[i * c:(i + 1) * c])) for i in range(n)])
     ok = ok | spare
     info = {"accepted": ok[pick].tolist(),
             "reason": [str(lab["reason"][j]) if drawn[j] else "no_candidate" for j in pick],
             "candidates": c, "accepted_candidates": int(ok.sum()), "near_side": near[pick].tolist()}
+    if lab.get("physics") is not None:
+        base = score - (ok | spare) * holds * 12.0  # what the pick would be without physics
+        pick0 = np.array([i * c + int(np.argmax(base[i * c:(i + 1) * c])) for i in range(n)])
+        info["physics_held"] = holds[pick].astype(int).tolist()
+        info["physics_held_without_selection"] = holds[pick0].astype(int).tolist()
+        info["physics_tried"] = [int((ok | spare)[i * c:(i + 1) * c].sum()) for i in range(n)]
     return pick, info
 
 
@@ -149,6 +160,10 @@ class PipelineConfig:
     retry_seed_stride: int = 104729
     # after the grasp the hand lifts the object (saga.motion.lift); seconds 0: the sequence ends at the grasp
     lift: LiftConfig = field(default_factory=LiftConfig)
+    # the accepted grasp candidates are put through the MuJoCo static, squeeze and lift tests
+    # (saga.physics, ~0.3 s each; needs PipelineInputs.convex_parts) and the one that holds the most
+    # is kept, as DexGraspNet filters its grasps in simulation
+    physics_select: bool = True
 
     @classmethod
     def fast(cls, **overrides) -> "PipelineConfig":
@@ -174,6 +189,9 @@ class PipelineInputs:
     grasp_object: Any = None  # saga.grasp.synthesize.GraspObject, for the bootstrap synthesizer
     mesh_vertices: Optional[np.ndarray] = None  # (Vo, 3) object mesh, canonical frame: whole-body volume check
     mesh_faces: Optional[np.ndarray] = None  # (Fo, 3)
+    # convex parts of the mesh [(Ni, 3)], canonical frame: with PipelineConfig.physics_select, the
+    # candidates are tried in MuJoCo (saga.physics) and those that hold are preferred
+    convex_parts: Optional[list] = None
 
     def geometry(self, n: int = 1, device="cpu") -> ObjectGeometry:
         """The object at this placement, n times: GraspPose-Opt's batch (n samples) or GraspMotion-Opt's
@@ -263,9 +281,11 @@ class Pipeline:
 
                 params = finish_pose(self.bm, params, geom)
             lab = grasp_labels(self.bm, params, geom, keep_vertices=True)
-            self._check_body_volume(lab, lab.pop("vertices"), inp, np.ones(m, bool))
+            verts = lab.pop("vertices")
+            self._check_body_volume(lab, verts, inp, np.ones(m, bool))
             near = _near_side(self.bm, params, inp.start_xy, ctr) if self.cfg.prefer_near_side else None
-            pick, gi = _pick_candidates(lab, np.ones(m, bool), n, c, near)
+            holds = self._physics_holds(lab, verts, inp, np.ones(m, bool), c, t)
+            pick, gi = _pick_candidates(lab, np.ones(m, bool), n, c, near, holds=holds)
             t["grasp_opt"] = time.perf_counter() - t1
             sel = torch.as_tensor(pick, dtype=torch.long)
             gi["kind"] = ["vae"] * n
@@ -290,16 +310,42 @@ class Pipeline:
             lab = grasp_labels(self.bm, params, info["geom"], keep_vertices=True)
             valid = info["valid"].cpu().numpy()
             drawn = np.array([k is not None for k in cands])
-            self._check_body_volume(lab, lab.pop("vertices"), inp, drawn)
+            verts = lab.pop("vertices")
+            self._check_body_volume(lab, verts, inp, drawn)
             near = _near_side(self.bm, params, inp.start_xy, inp.pose[:2, 3]) if self.cfg.prefer_near_side else None
-            pick, gi = _pick_candidates(lab, valid, n, c, near, drawn)
             t["grasp"] = 0.0
             t["grasp_opt"] = time.perf_counter() - t0
+            holds = self._physics_holds(lab, verts, inp, drawn, c, t)
+            pick, gi = _pick_candidates(lab, valid, n, c, near, drawn, holds)
             gi["kind"] = [None if cands[j] is None else cands[j].kind for j in pick]
             sel = torch.as_tensor(pick, dtype=torch.long)
             return (params.index(sel).detach(), lab["marker_contact"][pick].astype(np.float32),
                     lab["object_contact"][pick].astype(np.float32), {"timings": t, "info": gi})
         raise ValueError(f"unknown grasp_source {self.cfg.grasp_source!r} (vae, bootstrap)")
+
+    def _physics_holds(self, lab: dict, vertices: np.ndarray, inp: PipelineInputs, drawn: np.ndarray, c: int,
+                       timings: dict) -> Optional[np.ndarray]:
+        """(m,) int: the physics tests each accepted candidate holds (saga.physics.held_tests, 0-3),
+        0 for the others; None without physics_select, convex parts or a choice (c candidates per
+        sample). The right hand grasps (a
+        left-hand run grasps in the mirrored world). vertices (m, V, 3). Adds timings["physics"]."""
+        if not self.cfg.physics_select or not inp.convex_parts or inp.mesh_vertices is None or c <= 1:
+            return None  # off, no parts, or one candidate per sample: nothing to choose between
+        from saga.physics import held_tests, placed_object, simulate_body_grasp
+
+        t0 = time.perf_counter()
+        try:
+            parts, mp = placed_object(inp.convex_parts, inp.mesh_vertices, inp.mesh_faces, inp.pose)
+        except ValueError:  # no usable mass properties: nothing to simulate
+            return None
+        dom = self.bm.skin_weights.argmax(1).cpu().numpy()
+        holds = np.zeros(len(lab["accepted"]), np.int64)
+        for j in np.flatnonzero(lab["accepted"] & drawn):
+            res = simulate_body_grasp(np.asarray(vertices[j], np.float64), dom, self.bm.bone_labels, parts, mp, "R")
+            holds[j] = held_tests(res)
+        lab["physics"] = holds
+        timings["physics"] = time.perf_counter() - t0
+        return holds
 
     def _check_body_volume(self, lab: dict, vertices: np.ndarray, inp: PipelineInputs, valid: np.ndarray) -> None:
         """The filter's volume is the right hand's; `synth eval` (as the paper) measures the whole

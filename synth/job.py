@@ -8,6 +8,7 @@ import dataclasses
 import functools
 import time
 import traceback
+import warnings
 from collections import OrderedDict
 from pathlib import Path
 from typing import Optional
@@ -89,6 +90,27 @@ def _sdf(obj):
 
     # cached on disk by mesh hash
     return _per_object("sdf", obj, "cpu", lambda: SDFGrid.from_mesh(obj.vertices, obj.faces))
+
+
+def _convex_parts(obj, enabled: bool):
+    """The object's CoACD parts (canonical frame, cached on disk) for the pipeline's physics
+    selection, or None when it is off or the decomposition fails (the grasp is then chosen
+    without physics, with a warning)."""
+    if not enabled:
+        return None
+
+    def build():
+        from synth.physics_eval import convex_parts
+
+        try:
+            parts, _ = convex_parts(obj.vertices, obj.faces)
+        except Exception as exc:  # noqa: BLE001 - CoACD or a broken mesh: choose without physics
+            warnings.warn(f"{obj.id}: no convex decomposition for the physics check of grasp candidates "
+                          f"({type(exc).__name__}: {exc}); the grasp is chosen without it", stacklevel=2)
+            return None
+        return parts or None
+
+    return _per_object("convex_parts", obj, "cpu", build)
 
 
 def group_rng(seed: int, group: int) -> np.random.Generator:
@@ -174,7 +196,8 @@ def compute_sequences(cfg: GenerateConfig, group: int, objs: list, indices: Opti
         inp = PipelineInputs(object_id=obj.id, points=obj.points, normals=obj.normals, sdf=sdf,
                              pose=placement.transform.astype(np.float32), height=float(placement.height),
                              support_box=box, phenotypes=phen, grasp_object=gobj,
-                             mesh_vertices=obj.vertices, mesh_faces=obj.faces)
+                             mesh_vertices=obj.vertices, mesh_faces=obj.faces,
+                             convex_parts=_convex_parts(obj, pipe.cfg.physics_select and pipe.cfg.grasp_candidates > 1))
         torch.manual_seed(seed)
         hand = grasping_hand(cfg.hand, placement)
         results = pipe.run(inp, n=len(group_indices), seed=seed, hand=hand)
@@ -206,6 +229,9 @@ def compute_sequences(cfg: GenerateConfig, group: int, objs: list, indices: Opti
             }
             if "lift" in res.info:
                 meta["lift"] = res.info["lift"]
+            sel = _grasp_selection(res, group_indices.index(i))
+            if sel:
+                meta["grasp_selection"] = sel
             with torch.no_grad():
                 rest_v, rest_b = bm.rest_model(torch.as_tensor(res.params["phenotype"][:1]))
             m = bm.anny
@@ -233,6 +259,18 @@ def _grasp_type(res, j: int):
     """The grasp type of sample j (saga.grasp.synthesize.GRASP_TYPES; "vae" for WholeGrasp-VAE grasps)."""
     kinds = ((res.info or {}).get("grasp") or {}).get("kind") or []
     return kinds[j] if j < len(kinds) else None
+
+
+def _grasp_selection(res, j: int) -> Optional[dict]:
+    """Sample j's physics selection (saga.pipeline PipelineConfig.physics_select): of its accepted
+    candidates (`tried`), how many MuJoCo tests (static, squeeze, lift; 0-3) the kept grasp held, and
+    how many the grasp kept without physics would have held. None when no candidate was simulated."""
+    g = (res.info or {}).get("grasp") or {}
+    if "physics_held" not in g or j >= len(g["physics_held"]):
+        return None
+    return {"physics_tests_held": g["physics_held"][j],
+            "without_physics_tests_held": g["physics_held_without_selection"][j],
+            "candidates_simulated": g["physics_tried"][j]}
 
 
 def compute_group(cfg: GenerateConfig, group: int, indices: list[int]) -> list:

@@ -28,9 +28,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-DENSITY = 500.0  # kg/m^3: about the mean of household objects (YCB can 0.55 kg, Rubik's cube 0.09 kg here)
-MAX_MASS = 1.0  # kg: a one-hand grasp; a denser or bigger object is made lighter, not left out
-FOREARM_BONES = ("lowerarm01", "lowerarm02")
+from saga.physics import DENSITY, MAX_MASS
 # CoACD (approximate convex decomposition) for objects whose convex hull is not already close
 # (HULL_TOL_M), tuned on YCB scans for hand contact at a few seconds per object: concavity 0.06,
 # no merging of the parts afterwards (CoACD's merge down to a part cap took three quarters of its
@@ -141,13 +139,6 @@ def convex_parts(vertices: np.ndarray, faces: np.ndarray, cache_dir: Optional[Pa
 
 
 # --- bodies -------------------------------------------------------------------------------------
-def grasp_bones(side: str = "R") -> tuple[str, ...]:
-    """The hand's and forearm's bone names (side 'R' or 'L')."""
-    from saga.body.model import HAND_BONES
-
-    return (f"wrist.{side}", *HAND_BONES[side], *(f"{b}.{side}" for b in FOREARM_BONES))
-
-
 def dominant_bones(m: dict) -> np.ndarray:
     """(V,) the bone with each vertex's largest skinning weight: from the sequence's own rig
     (skin_indices / skin_weights (V, K)) when it has one, else Anny's (saga.body.model.BodyModel)."""
@@ -174,7 +165,7 @@ def _row(**kw) -> dict:
 
 def _object_parts(object_vertices, object_faces, object_pose, cache_dir, density, max_mass):
     """-> (world parts, mass properties in the world, info) for an object mesh given in the world."""
-    from saga.physics import mass_properties
+    from saga.physics import placed_object
 
     pose = np.eye(4) if object_pose is None else np.asarray(object_pose, np.float64)
     R, t = pose[:3, :3], pose[:3, 3]
@@ -182,9 +173,7 @@ def _object_parts(object_vertices, object_faces, object_pose, cache_dir, density
     parts, info = convex_parts(canon, object_faces, cache_dir)
     if not parts:
         raise ValueError("the convex decomposition returned no parts")
-    mp = mass_properties(canon, object_faces, density, max_mass, parts=parts)
-    world = [p @ R.T + t for p in parts]
-    mp = {**mp, "com": R @ mp["com"] + t, "inertia": R @ mp["inertia"] @ R.T}
+    world, mp = placed_object(parts, canon, object_faces, pose, density, max_mass)
     return world, mp, info
 
 
@@ -235,7 +224,6 @@ def physics_for_bodies(body_vertices: np.ndarray, dominant_bone: np.ndarray, bon
     cfg = PhysicsConfig(friction=float(friction))
     if lift:
         cfg = replace(cfg, lift_m=float(lift["height_m"]), lift_s=float(lift["seconds"]))
-    bones = grasp_bones(side)
     rows = []
     for b in range(B):
         t1, c1 = time.perf_counter(), time.process_time()
@@ -244,7 +232,7 @@ def physics_for_bodies(body_vertices: np.ndarray, dominant_bone: np.ndarray, bon
         try:
             v = np.asarray(body_vertices[b], np.float64)
             if np.isfinite(v).all():
-                row = _simulate_row(row, v, dominant_bone, bone_labels, bones, parts, mp, cfg)
+                row = _simulate_row(row, v, dominant_bone, bone_labels, side, parts, mp, cfg)
             else:
                 row = _row(**{**row, "status": "bad_input", "reason": "NaN or infinite body vertices"})
         except Exception as exc:  # noqa: BLE001 - one grasp's failure is that grasp's row
@@ -256,12 +244,10 @@ def physics_for_bodies(body_vertices: np.ndarray, dominant_bone: np.ndarray, bon
     return rows
 
 
-def _simulate_row(row: dict, v, dominant_bone, bone_labels, bones, parts, mp, cfg) -> dict:
-    from saga.physics import hand_hulls, simulate_grasp
+def _simulate_row(row: dict, v, dominant_bone, bone_labels, side, parts, mp, cfg) -> dict:
+    from saga.physics import simulate_body_grasp
 
-    hulls, names = hand_hulls(v, dominant_bone, bone_labels, bones)
-    res = simulate_grasp(hulls, [n.startswith("finger") for n in names], parts, mp["mass"], mp["com"],
-                         mp["inertia"], cfg)
+    res = simulate_body_grasp(v, dominant_bone, bone_labels, parts, mp, side, cfg)
     row = {**row, **{k: res[k] for k in ("static", "squeeze", "lift")}, "n_hulls": res["n_hulls"],
            "n_parts": res["n_parts"], "parts_dropped": res.get("parts_dropped", 0),
            "initial_gap_m": res["initial_gap_m"], "initial_overlap_m": res["initial_overlap_m"]}

@@ -116,7 +116,7 @@ def test_bad_inputs_are_statuses():
 # --- synth.physics_eval --------------------------------------------------------------------------
 def _fake_sequence(hulls, obj_v, obj_f, pose=None):
     """A motion.npz-like dict: the 'body' is the hull points, one bone each (wrist.R, finger2-1.R ...)."""
-    from synth.physics_eval import grasp_bones
+    from saga.physics import grasp_bones
 
     bones = list(grasp_bones("R"))
     labels = ["root"] + bones
@@ -182,7 +182,8 @@ def test_anny_hand_palm_up_holds_a_box_palm_down_drops_it(tmp_path):
     import torch
 
     from saga.body.model import BodyParams, default_body
-    from synth.physics_eval import grasp_bones, physics_for_bodies
+    from saga.physics import grasp_bones
+    from synth.physics_eval import physics_for_bodies
 
     bm = default_body("cpu")
     with torch.no_grad():
