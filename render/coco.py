@@ -6,7 +6,9 @@ RGB):
 
 - a `person` annotation for the body (the body and both hands' segments): the 17 COCO keypoints,
   bounding box and instance mask (RLE, pycocotools' mask.encode);
-- an `object` annotation for each object mesh, its name in `attributes.name`: box and mask.
+- an `object` annotation for each object mesh, its name in `attributes.name`: box and mask;
+- a `distractor` annotation for each distractor mesh (scenes.distractors: scenery beside the
+  object, never grasped), its built-in object id in `attributes.name`: box and mask.
 
 An annotation is written only when its mask is not empty. Boxes are [x, y, w, h] of the mask's
 pixels (x, y the top-left corner of the first pixel), area the mask's pixel count.
@@ -35,11 +37,12 @@ COCO_KEYPOINTS = ["nose", "left_eye", "right_eye", "left_ear", "right_ear", "lef
 # COCO's person skeleton (1-based keypoint indices), as in its person_keypoints annotation files
 COCO_SKELETON = [[16, 14], [14, 12], [17, 15], [15, 13], [12, 13], [6, 12], [7, 13], [6, 7], [6, 8], [7, 9],
                  [8, 10], [9, 11], [2, 3], [1, 2], [1, 3], [2, 4], [3, 5], [4, 6], [5, 7]]
-PERSON, OBJECT = 1, 2
+PERSON, OBJECT, DISTRACTOR = 1, 2, 3
 CATEGORIES = [
     {"id": PERSON, "name": "person", "supercategory": "person", "keypoints": COCO_KEYPOINTS,
      "skeleton": COCO_SKELETON},
     {"id": OBJECT, "name": "object", "supercategory": "object"},
+    {"id": DISTRACTOR, "name": "distractor", "supercategory": "object"},
 ]
 BODY_SEGMENTS = ("body", "left_hand", "right_hand")
 SKIN_TOLERANCE = (2.0, 0.02)  # visible if the seen surface is at most 2 d + 2 cm in front of the keypoint
@@ -127,6 +130,10 @@ class CocoWriter:
         self.body_ids = [SEGMENT_IDS[s] for s in BODY_SEGMENTS]
         self.objects = [(k, tr.mesh.name) for k, tr in enumerate(tracks) if tr.mesh.segment == "object"]
         self.object_name = object_name
+        ids = {p["mesh"]: p["id"] for p in ((scene.metadata.get("appearance") or {}).get("distractors") or {})
+               .get("placed", [])}
+        self.distractors = [(k, tr.mesh.name, ids.get(tr.mesh.name, tr.mesh.name)) for k, tr in enumerate(tracks)
+                            if tr.mesh.segment == "distractor"]
         self.kp3d, self.kp_source = coco_keypoints_3d(scene)
         self._under: dict[int, np.ndarray] = {}
         self.images: list[dict] = []
@@ -167,6 +174,12 @@ class CocoWriter:
             if m.any():
                 ann = self._ann(image_id, OBJECT, m)
                 ann["attributes"] = {"name": self.object_name or name, "mesh": name}
+                self.annotations.append(ann)
+        for k, name, oid in self.distractors:
+            m = (inst == k) & (seg == SEGMENT_IDS["distractor"])
+            if m.any():
+                ann = self._ann(image_id, DISTRACTOR, m)
+                ann["attributes"] = {"name": oid, "mesh": name}
                 self.annotations.append(ann)
 
     def _ann(self, image_id: int, category: int, mask: np.ndarray) -> dict:

@@ -60,6 +60,7 @@ SEGMENT_COLORS: dict[str, tuple[float, float, float]] = {
     "body": (0.58, 0.36, 0.25),  # skin
     "left_hand": (0.58, 0.36, 0.25),
     "right_hand": (0.58, 0.36, 0.25),
+    "distractor": (0.5, 0.5, 0.5),
 }
 BODY_SEGMENTS = ("body", "left_hand", "right_hand")
 

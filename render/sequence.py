@@ -5,7 +5,8 @@
     rgb/<camera>/<frame:04d>.png      sRGB 8-bit
     contact/<view:04d>.png            turntable of the object coloured by contact probability (if it has labels)
     annotations.json                  cameras, keypoints 2D/3D/visibility, segmentation ids, contact summary, object pose
-    annotations_coco.json             COCO: per camera and frame, person (17 keypoints) and object boxes and masks
+    annotations_coco.json             COCO: per camera and frame, person (17 keypoints), object and distractor
+                                      boxes and masks
                                       (render.coco)
 
 RGB frames are denoised by default (render.denoise: Intel Open Image Denoise guided by albedo and

@@ -97,11 +97,17 @@ def check_style(style: str) -> str:
     return style
 
 
-def sample_appearance(style: str, seed: int) -> dict:
-    """Every random choice of a style that does not depend on the scene, as a JSON-able dict."""
+def sample_appearance(style: str, seed: int, distractors: Optional[tuple[int, int]] = None) -> dict:
+    """Every random choice of a style that does not depend on the scene, as a JSON-able dict.
+
+    distractors: (low, high) number of distractor objects (scenes.distractors), drawn in their own
+    stream; None: the style's DEFAULT_COUNT. With none possible the look has no "distractors" entry."""
     check_style(style)
     look = {"style": style, "version": APPEARANCE_VERSION, "seed": int(seed)}
+    d = _distractor_choices(style, seed, distractors)
     if style == "studio":
+        if d:
+            look["distractors"] = d
         return look
     rng = np.random.default_rng(seed)
     seeds = rng.integers(0, 2 ** 31, 8)
@@ -139,7 +145,26 @@ def sample_appearance(style: str, seed: int) -> dict:
     look["camera"] = {"third": {k: v for k, v in THIRD_PERSON.items()}, "seed": int(seeds[4])}
     look["exposure"] = {"target": round(_u(rng, (0.14, 0.24)), 4)}  # grey-card median, see render.exposure
     look["furniture"] = _furniture_materials(np.random.default_rng(int(seeds[5])))  # its own stream: the rest unchanged
+    if d:
+        look["distractors"] = d
     return look
+
+
+def _distractor_choices(style: str, seed: int, count) -> Optional[dict]:
+    """How many distractors, their yaws, materials (varied) and the seed that places them; None when
+    the count range is (0, 0)."""
+    from scenes.distractors import DEFAULT_COUNT, check_count, distractor_rng
+
+    lo, hi = DEFAULT_COUNT[style] if count is None else check_count(count)
+    if hi == 0:
+        return None
+    rng = distractor_rng(seed)
+    n = int(rng.integers(lo, hi + 1))
+    d = {"count": [lo, hi], "requested": n, "seed": int(rng.integers(0, 2 ** 31)),
+         "yaw_deg": [round(float(rng.uniform(0.0, 360.0)), 2) for _ in range(n)]}
+    if style == "varied":
+        d["materials"] = [_object_material(rng) for _ in range(n)]
+    return d
 
 
 def _furniture_materials(rng) -> dict:
@@ -172,10 +197,23 @@ def hsv_dark(rng) -> list[float]:
     return hsv(rng.uniform(), rng.uniform(0.0, 0.3), rng.uniform(0.03, 0.2)).round(3).tolist()
 
 
-def look_for(meta: dict, style: Optional[str] = None) -> dict:
+def look_for(meta: dict, style: Optional[str] = None, *, distractors: Optional[tuple[int, int]] = None) -> dict:
     """The look of a sequence from its meta.json dict: `style` (None: DEFAULT_APPEARANCE) drawn from
-    appearance_seed(meta)."""
-    return sample_appearance(check_style(style or DEFAULT_APPEARANCE), appearance_seed(meta))
+    appearance_seed(meta); the keyword settings (recorded_settings) as sample_appearance's."""
+    return sample_appearance(check_style(style or DEFAULT_APPEARANCE), appearance_seed(meta), distractors)
+
+
+SETTINGS = ("distractors",)  # the [appearance] keys beside the style that look_for takes
+
+
+def recorded_settings(seq_dir) -> dict:
+    """look_for's keyword settings (SETTINGS) as the sequence's run recorded them in its config.json
+    ([appearance] of `synth generate`); {} where there is none (the defaults)."""
+    try:
+        d = json.loads((Path(seq_dir).parent.parent / "config.json").read_text())["resolved"]["appearance"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return {}
+    return {k: d[k] for k in SETTINGS if isinstance(d, dict) and k in d}
 
 
 def recorded_style(seq_dir) -> str:
@@ -384,6 +422,8 @@ def apply_appearance(scene: AnimatedScene, look: dict, texture_dir=None) -> Anim
     itself. The fitted choices go into look (room box, light placements) and scene.metadata["appearance"]."""
     look = copy.deepcopy(look)
     check_style(look["style"])
+    if look.get("distractors"):
+        _add_distractors(scene, look["distractors"])
     if look["style"] == "studio":
         scene.metadata["appearance"] = look
         return scene
@@ -503,6 +543,19 @@ def apply_appearance(scene: AnimatedScene, look: dict, texture_dir=None) -> Anim
     return scene
 
 
+def _add_distractors(scene: AnimatedScene, d: dict) -> None:
+    """Place the look's distractors on the scene's furniture top (scenes.distractors), after the
+    scene's other meshes; their record goes into d (placed, dropped)."""
+    from scenes.distractors import place_distractors
+
+    tracks, record = place_distractors(scene, d)
+    for t, p in zip(tracks, record["placed"]):
+        if d.get("materials"):
+            _object_mat(t, d["materials"][p["slot"]])
+    d.update(record)
+    scene.meshes.extend(tracks)
+
+
 def _support_part_material(m: MeshTrack, look: dict, out: Path, kind: Optional[str]) -> None:
     """A support part's material: a pedestal takes look["support"]; a piece of furniture (kind: its
     scene.metadata placement support kind) the material of the track's role (scenes.build.support_tracks
@@ -609,5 +662,6 @@ def hand_triangles(m: MeshTrack) -> np.ndarray:
 
 
 __all__ = ["DEFAULT_APPEARANCE", "STYLES", "THIRD_PERSON", "appearance_seed", "apply_appearance", "camera_options",
-           "camera_rng", "cct_rgb", "check_style", "fit_room", "inside_room", "look_for", "recorded_style", "room_meshes",
+           "camera_rng", "cct_rgb", "check_style", "fit_room", "inside_room", "look_for", "recorded_settings", "recorded_style",
+           "room_meshes",
            "sample_appearance"]

@@ -27,6 +27,7 @@ SEGMENT_IDS: dict[str, int] = {
     "body": 4,
     "left_hand": 5,
     "right_hand": 6,
+    "distractor": 7,  # scenery on the support beside the object (scenes.distractors)
 }
 
 

@@ -105,11 +105,23 @@ class AppearanceConfig:
     """How the renders look, never what they show (docs/appearance.md)."""
     style: str = DEFAULT_APPEARANCE  # varied (domain-randomized, for training data) or studio (neutral grey)
     ground_size_m: float = GROUND_SIZE_M  # side of the studio ground square (the varied look has its own)
+    # [low, high]: distractor objects (built-in objects) on the furniture top beside the grasped one, their
+    # number drawn in this range per sequence and fewer where they do not fit (scenes/distractors.py).
+    # Unset: none in the studio look; 0-3 in the varied look, so a quarter of the tops stay bare and a
+    # table or counter top, kept free 12 cm around the object and along the body's side, still holds them
+    distractors: Optional[tuple[int, int]] = None
 
     def __post_init__(self):
+        from scenes.distractors import check_count
+
         check_style(self.style)
         if self.ground_size_m <= 0:
             raise ValueError(f"appearance ground_size_m {self.ground_size_m}: must be positive")
+        self.distractors = check_count(self.distractors)
+
+    def look_settings(self) -> dict:
+        """scenes.appearance.look_for's keyword settings (the keys beside the style)."""
+        return {"distractors": self.distractors}
 
 
 @dataclass

@@ -145,25 +145,30 @@ def read_meta(seq_dir: Path) -> dict:
 
 
 def load_scene(seq_dir: Path, resolution: Optional[tuple[int, int]] = None, cameras=("first", "third"),
-               skeleton: bool = True, appearance: Optional[str] = None):
+               skeleton: bool = True, appearance: Optional[str] = None, settings: Optional[dict] = None):
     """The AnimatedScene of a written sequence (for USD export and rendering).
 
     appearance: "studio" or "varied" (scenes.appearance); None: the style the sequence was last
     rendered with (its appearance.json), else the one its run was generated with (the run's
-    config.json), else scenes.appearance.DEFAULT_APPEARANCE. Textures go to seq_dir/appearance/."""
+    config.json), else scenes.appearance.DEFAULT_APPEARANCE. settings: the look's other [appearance]
+    keys (scenes.appearance.look_for's keywords); None: the run's config.json's (recorded_settings).
+    Textures go to seq_dir/appearance/."""
     seq_dir = Path(seq_dir)
-    from scenes.appearance import recorded_style
+    from scenes.appearance import recorded_settings, recorded_style
 
     style = appearance or recorded_style(seq_dir)
     return scene_from_motion(read_motion(seq_dir), read_meta(seq_dir), resolution, cameras, skeleton,
-                             appearance=style, texture_dir=seq_dir / "appearance")
+                             appearance=style, texture_dir=seq_dir / "appearance",
+                             settings=recorded_settings(seq_dir) if settings is None else settings)
 
 
 def scene_from_motion(m: dict, meta: dict, resolution: Optional[tuple[int, int]] = None, cameras=("first", "third"),
-                      skeleton: bool = True, appearance: Optional[str] = None, texture_dir: Optional[Path] = None):
+                      skeleton: bool = True, appearance: Optional[str] = None, texture_dir: Optional[Path] = None,
+                      settings: Optional[dict] = None):
     """The AnimatedScene of a sequence's motion.npz arrays `m` and meta.json dict `meta`, in the
-    appearance style `appearance` (None: scenes.appearance.DEFAULT_APPEARANCE), its textures written
-    to texture_dir (None: a folder per look under scenes.textures.cache_dir())."""
+    appearance style `appearance` (None: scenes.appearance.DEFAULT_APPEARANCE) with the look's
+    settings (scenes.appearance.look_for's keywords, e.g. distractors; None: the defaults), its
+    textures written to texture_dir (None: a folder per look under scenes.textures.cache_dir())."""
     from scenes.build import build_scene
     from scenes.cameras import anny_head_frames, first_person_camera, third_person_camera
     from scenes.scene import SEGMENT_IDS
@@ -188,7 +193,7 @@ def scene_from_motion(m: dict, meta: dict, resolution: Optional[tuple[int, int]]
                                         pitch_deg=float(meta.get("first_person_pitch_deg", FIRST_PERSON_PITCH_DEG))))
     from scenes.appearance import apply_appearance, camera_options, camera_rng, look_for
 
-    look = look_for(meta, appearance)  # the style's random choices, drawn from the sequence's seed
+    look = look_for(meta, appearance, **(settings or {}))  # the style's random choices, drawn from the sequence's seed
     if "third" in cameras:
         rng = camera_rng(look) or np.random.default_rng(
             int(meta.get("seed", 0)) + int(meta.get("third_person_seed_offset", THIRD_PERSON_SEED_OFFSET)))
@@ -324,10 +329,16 @@ class Sequence:
         return self._placement
 
     def scene(self, resolution: Optional[tuple[int, int]] = None, cameras=("first", "third"), skeleton: bool = True,
-              appearance: Optional[str] = None):
-        """The AnimatedScene that `synth render` and `synth export-usd` build from the saved files."""
+              appearance: Optional[str] = None, settings: Optional[dict] = None):
+        """The AnimatedScene that `synth render` and `synth export-usd` build from the saved files;
+        settings as load_scene's (None: the run's config.json's for a saved sequence, else the defaults)."""
+        if settings is None and self.path is not None:
+            from scenes.appearance import recorded_settings
+
+            settings = recorded_settings(self.path)
         return scene_from_motion(self.arrays, self.meta, resolution, cameras, skeleton, appearance=appearance,
-                                 texture_dir=None if self.path is None else Path(self.path) / "appearance")
+                                 texture_dir=None if self.path is None else Path(self.path) / "appearance",
+                                 settings=settings)
 
     def __getattr__(self, name: str):
         # motion.npz arrays as attributes: seq.body_vertices, seq.joints, seq.body_contact, ...

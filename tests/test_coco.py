@@ -67,7 +67,7 @@ def test_coco_file_reads_with_pycocotools(anny_seq):
     dst, scene, _ = anny_seq
     coco = _coco(dst)
     cats = {c["name"]: c for c in coco.loadCats(coco.getCatIds())}
-    assert set(cats) == {"person", "object"}
+    assert set(cats) == {"person", "object", "distractor"}
     assert cats["person"]["keypoints"] == COCO_KEYPOINTS and len(COCO_KEYPOINTS) == 17
     imgs = coco.loadImgs(coco.getImgIds())
     assert len(imgs) == 3 * T and {(i["camera"], i["frame"]) for i in imgs} == \
