@@ -41,7 +41,7 @@ STYLES = ("studio", "varied")
 DEFAULT_APPEARANCE = "varied"
 APPEARANCE_VERSION = 1
 
-# ranges of the varied style (also in docs/appearance.md)
+# ranges of the varied style (also in docs/appearance.md): the defaults of [appearance.ranges] (DEFAULT_RANGES)
 LIGHTING_KINDS = {"ceiling": 0.45, "window": 0.35, "outdoor": 0.20}
 OUTDOOR_GROUND_M = 2000.0  # side of the outdoor ground square (its far edge is under 0.1 deg below the horizon)
 ROOM_SIZE_M = (4.0, 9.0)  # each side drawn in this range (grown to hold the action and the camera)
@@ -72,6 +72,53 @@ FURNITURE_LEGS = {"metal": 0.35, "painted": 0.3, "match": 0.35}
 LAMINATES = {"white": (0.90, 0.90, 0.88), "light grey": (0.72, 0.72, 0.71), "beige": (0.82, 0.76, 0.64),
              "anthracite": (0.22, 0.22, 0.23), "black": (0.06, 0.06, 0.06), "sage": (0.62, 0.68, 0.58)}
 
+# [appearance.ranges] (synth.config.AppearanceRanges): key -> today's value. A *_weights key holds the
+# relative weights of its table's choices, in the table's order; the others are (low, high) ranges.
+WEIGHT_TABLES = {"lighting_weights": LIGHTING_KINDS, "floor_weights": FLOORS, "wall_weights": WALLS,
+                 "outdoor_ground_weights": OUTDOOR_GROUNDS, "object_material_weights": OBJECT_MATERIALS,
+                 "furniture_top_weights": FURNITURE_TOPS, "furniture_body_weights": FURNITURE_BODIES,
+                 "furniture_leg_weights": FURNITURE_LEGS}
+CAMERA_RANGES = {"camera_fov_x_deg": "fov_x_deg", "camera_distance_scale": "distance_scale",
+                 "camera_elevation_deg": "elevation_deg", "camera_azimuth_deg": "azimuth_deg",
+                 "camera_eye_height_m": "eye_height"}  # key -> THIRD_PERSON's
+DEFAULT_RANGES = {
+    "room_size_m": ROOM_SIZE_M, "room_height_m": ROOM_HEIGHT_M, "ceiling_cct_k": CEILING_CCT_K,
+    "window_sun_elevation_deg": SUN_ELEVATION_DEG["window"], "outdoor_sun_elevation_deg": SUN_ELEVATION_DEG["outdoor"],
+    "turbidity": TURBIDITY, "skin_tone": SKIN_TONE_RANGE, **{k: THIRD_PERSON[v] for k, v in CAMERA_RANGES.items()},
+    **{k: tuple(t.values()) for k, t in WEIGHT_TABLES.items()},
+}
+
+
+def resolve_ranges(ranges=None) -> dict:
+    """DEFAULT_RANGES with the keys of `ranges` (a mapping or a dataclass such as
+    synth.config.AppearanceRanges; None: none) set, as tuples of floats; ValueError naming a key
+    that is unknown or out of range."""
+    import dataclasses
+
+    out = dict(DEFAULT_RANGES)
+    given = dataclasses.asdict(ranges) if dataclasses.is_dataclass(ranges) else dict(ranges or {})
+    for k, v in given.items():
+        if k not in out:
+            raise ValueError(f"unknown key {k!r} (have {', '.join(DEFAULT_RANGES)})")
+        v = tuple(float(x) for x in v)
+        if k in WEIGHT_TABLES:
+            names = list(WEIGHT_TABLES[k])
+            if len(v) != len(names) or min(v) < 0 or sum(v) <= 0:
+                raise ValueError(f"{k} {list(v)}: expected {len(names)} weights >= 0 ({', '.join(names)}), "
+                                 f"not all 0")
+        elif len(v) != 2 or not v[0] <= v[1]:
+            raise ValueError(f"{k} {list(v)}: expected [low, high] with low <= high")
+        out[k] = v
+    lo, hi = out["skin_tone"]
+    if lo < 0 or hi > 9:
+        raise ValueError(f"skin_tone {[lo, hi]}: the Monk scale runs from 0 (MST 1) to 9 (MST 10)")
+    return out
+
+
+def _table(R: dict, key: str) -> dict:
+    """The weights of R[key] by choice name."""
+    return dict(zip(WEIGHT_TABLES[key], R[key]))
+
 
 def appearance_seed(meta: dict) -> int:
     """The seed of a sequence's appearance: from its sample seed and index (every sequence of a run
@@ -97,60 +144,62 @@ def check_style(style: str) -> str:
     return style
 
 
-def sample_appearance(style: str, seed: int, distractors: Optional[tuple[int, int]] = None) -> dict:
+def sample_appearance(style: str, seed: int, distractors: Optional[tuple[int, int]] = None, ranges=None) -> dict:
     """Every random choice of a style that does not depend on the scene, as a JSON-able dict.
 
     distractors: (low, high) number of distractor objects (scenes.distractors), drawn in their own
-    stream; None: the style's DEFAULT_COUNT. With none possible the look has no "distractors" entry."""
+    stream; None: the style's DEFAULT_COUNT. With none possible the look has no "distractors" entry.
+    ranges: the varied style's ranges and weights ([appearance.ranges], resolve_ranges; None: DEFAULT_RANGES)."""
     check_style(style)
+    R = resolve_ranges(ranges)
     look = {"style": style, "version": APPEARANCE_VERSION, "seed": int(seed)}
-    d = _distractor_choices(style, seed, distractors)
+    d = _distractor_choices(style, seed, distractors, R)
     if style == "studio":
         if d:
             look["distractors"] = d
         return look
     rng = np.random.default_rng(seed)
     seeds = rng.integers(0, 2 ** 31, 8)
-    lighting = _choice(rng, LIGHTING_KINDS)
+    lighting = _choice(rng, _table(R, "lighting_weights"))
     look["lighting"] = {"kind": lighting}
     if lighting == "outdoor":
-        look["ground"] = {"kind": _choice(rng, OUTDOOR_GROUNDS), "seed": int(seeds[0])}
+        look["ground"] = {"kind": _choice(rng, _table(R, "outdoor_ground_weights")), "seed": int(seeds[0])}
     else:
-        look["room"] = {"size_m": [_u(rng, ROOM_SIZE_M), _u(rng, ROOM_SIZE_M), _u(rng, ROOM_HEIGHT_M)],
+        look["room"] = {"size_m": [_u(rng, R["room_size_m"]), _u(rng, R["room_size_m"]), _u(rng, R["room_height_m"])],
                         "offset": rng.uniform(0, 1, 2).round(4).tolist(),
-                        "floor": {"kind": _choice(rng, FLOORS), "seed": int(seeds[0])},
-                        "walls": {"kind": _choice(rng, WALLS), "seed": int(seeds[1])},
+                        "floor": {"kind": _choice(rng, _table(R, "floor_weights")), "seed": int(seeds[0])},
+                        "walls": {"kind": _choice(rng, _table(R, "wall_weights")), "seed": int(seeds[1])},
                         "ceiling": {"kind": "plaster", "seed": int(seeds[2]), "color": [0.92, 0.92, 0.9]}}
     L = look["lighting"]
     if lighting == "ceiling" or (lighting == "window" and rng.uniform() < 0.5):
         grid = [[1, 1], [1, 2], [2, 2], [2, 3]][int(rng.integers(4))]
         L["ceiling_lights"] = {"grid": grid, "size_m": round(_u(rng, (0.6, 1.4)), 3),
-                               "cct_k": round(_u(rng, CEILING_CCT_K)), "spacing_m": round(_u(rng, (1.2, 2.2)), 3)}
+                               "cct_k": round(_u(rng, R["ceiling_cct_k"])), "spacing_m": round(_u(rng, (1.2, 2.2)), 3)}
     if lighting in ("window", "outdoor"):
-        L["sun"] = {"elevation_deg": round(_u(rng, SUN_ELEVATION_DEG[lighting]), 2),
+        L["sun"] = {"elevation_deg": round(_u(rng, R[f"{lighting}_sun_elevation_deg"]), 2),
                     "azimuth_deg": round(_u(rng, (-50.0, 50.0) if lighting == "window" else (0.0, 360.0)), 2),
-                    "turbidity": round(_u(rng, TURBIDITY), 2)}
+                    "turbidity": round(_u(rng, R["turbidity"]), 2)}
     if lighting == "window":
         L["window"] = {"wall": int(rng.integers(4)), "width_m": round(_u(rng, (1.4, 3.0)), 3),
                        "height_m": round(_u(rng, (1.3, 2.0)), 3), "sill_m": round(_u(rng, (0.4, 0.9)), 3),
                        "position": round(_u(rng, (0.15, 0.85)), 3)}
     from scenes.textures import sample_outfit, skin_tone
 
-    t = _u(rng, SKIN_TONE_RANGE)
+    t = _u(rng, R["skin_tone"])
     look["body"] = {"skin_tone_mst": round(1 + t, 3), "skin_srgb": skin_tone(t).round(4).tolist(),
                     "skin_roughness": round(_u(rng, (0.45, 0.65)), 3), "outfit": sample_outfit(rng)}
-    look["object"] = _object_material(rng)
+    look["object"] = _object_material(rng, R)
     look["support"] = ({"kind": "wood", "seed": int(seeds[3])} if rng.uniform() < 0.5 else
                        {"kind": "painted", "color": _paint(rng), "roughness": round(_u(rng, (0.3, 0.8)), 3)})
-    look["camera"] = {"third": {k: v for k, v in THIRD_PERSON.items()}, "seed": int(seeds[4])}
+    look["camera"] = {"third": {v: R[k] for k, v in CAMERA_RANGES.items()}, "seed": int(seeds[4])}
     look["exposure"] = {"target": round(_u(rng, (0.14, 0.24)), 4)}  # grey-card median, see render.exposure
-    look["furniture"] = _furniture_materials(np.random.default_rng(int(seeds[5])))  # its own stream: the rest unchanged
+    look["furniture"] = _furniture_materials(np.random.default_rng(int(seeds[5])), R)  # its own stream: the rest unchanged
     if d:
         look["distractors"] = d
     return look
 
 
-def _distractor_choices(style: str, seed: int, count) -> Optional[dict]:
+def _distractor_choices(style: str, seed: int, count, R: dict) -> Optional[dict]:
     """How many distractors, their yaws, materials (varied) and the seed that places them; None when
     the count range is (0, 0)."""
     from scenes.distractors import DEFAULT_COUNT, check_count, distractor_rng
@@ -163,11 +212,11 @@ def _distractor_choices(style: str, seed: int, count) -> Optional[dict]:
     d = {"count": [lo, hi], "requested": n, "seed": int(rng.integers(0, 2 ** 31)),
          "yaw_deg": [round(float(rng.uniform(0.0, 360.0)), 2) for _ in range(n)]}
     if style == "varied":
-        d["materials"] = [_object_material(rng) for _ in range(n)]
+        d["materials"] = [_object_material(rng, R) for _ in range(n)]
     return d
 
 
-def _furniture_materials(rng) -> dict:
+def _furniture_materials(rng, R: dict) -> dict:
     """Materials of a furniture support's parts: top, body, legs, handles."""
     def laminate():
         name = str(rng.choice(list(LAMINATES)))
@@ -179,13 +228,13 @@ def _furniture_materials(rng) -> dict:
     def metal():
         return {"kind": "metal", "metal": str(rng.choice(["Al", "Cr"])), "roughness": round(_u(rng, (0.1, 0.4)), 3)}
 
-    k = _choice(rng, FURNITURE_TOPS)
+    k = _choice(rng, _table(R, "furniture_top_weights"))
     top = ({"kind": "wood", "seed": int(rng.integers(0, 2 ** 31))} if k == "wood" else laminate() if k == "laminate"
            else painted() if k == "painted" else {"kind": "stone", "seed": int(rng.integers(0, 2 ** 31)),
                                                  "roughness": round(_u(rng, (0.2, 0.5)), 3)})
-    b = _choice(rng, FURNITURE_BODIES)
+    b = _choice(rng, _table(R, "furniture_body_weights"))
     body = {"kind": "match"} if b == "match" else painted() if b == "painted" else laminate()
-    g = _choice(rng, FURNITURE_LEGS)
+    g = _choice(rng, _table(R, "furniture_leg_weights"))
     legs = metal() if g == "metal" else painted() if g == "painted" else {"kind": "match"}
     handles = metal() if rng.uniform() < 0.7 else {"kind": "painted", "color": hsv_dark(rng), "roughness": 0.4}
     return {"top": top, "body": body, "legs": legs, "handles": handles}
@@ -197,13 +246,14 @@ def hsv_dark(rng) -> list[float]:
     return hsv(rng.uniform(), rng.uniform(0.0, 0.3), rng.uniform(0.03, 0.2)).round(3).tolist()
 
 
-def look_for(meta: dict, style: Optional[str] = None, *, distractors: Optional[tuple[int, int]] = None) -> dict:
+def look_for(meta: dict, style: Optional[str] = None, *, distractors: Optional[tuple[int, int]] = None,
+             ranges=None) -> dict:
     """The look of a sequence from its meta.json dict: `style` (None: DEFAULT_APPEARANCE) drawn from
     appearance_seed(meta); the keyword settings (recorded_settings) as sample_appearance's."""
-    return sample_appearance(check_style(style or DEFAULT_APPEARANCE), appearance_seed(meta), distractors)
+    return sample_appearance(check_style(style or DEFAULT_APPEARANCE), appearance_seed(meta), distractors, ranges)
 
 
-SETTINGS = ("distractors",)  # the [appearance] keys beside the style that look_for takes
+SETTINGS = ("distractors", "ranges")  # the [appearance] keys beside the style that look_for takes
 
 
 def recorded_settings(seq_dir) -> dict:
@@ -239,8 +289,8 @@ def _paint(rng) -> list[float]:
     return hsv(rng.uniform(), rng.uniform(0.0, 0.6), rng.uniform(0.15, 0.9)).round(3).tolist()
 
 
-def _object_material(rng) -> dict:
-    kind = _choice(rng, OBJECT_MATERIALS)
+def _object_material(rng, R: dict) -> dict:
+    kind = _choice(rng, _table(R, "object_material_weights"))
     if kind == "plastic":
         return {"kind": kind, "color": _paint(rng), "roughness": round(_u(rng, (0.05, 0.35)), 3)}
     if kind == "painted_metal":
@@ -662,6 +712,6 @@ def hand_triangles(m: MeshTrack) -> np.ndarray:
 
 
 __all__ = ["DEFAULT_APPEARANCE", "STYLES", "THIRD_PERSON", "appearance_seed", "apply_appearance", "camera_options",
-           "camera_rng", "cct_rgb", "check_style", "fit_room", "inside_room", "look_for", "recorded_settings", "recorded_style",
+           "camera_rng", "cct_rgb", "check_style", "fit_room", "inside_room", "look_for", "recorded_settings", "resolve_ranges", "recorded_style",
            "room_meshes",
            "sample_appearance"]

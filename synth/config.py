@@ -8,6 +8,7 @@
                   .grasp_synth     the bootstrap grasp synthesizer (saga.grasp.synthesize.SynthConfig)
       .cameras    CameraConfig     the rendered cameras and the egocentric mount
       .appearance AppearanceConfig the renders' look (scenes.appearance)
+                  .ranges          the varied look's random ranges and weights (AppearanceRanges)
       .render     RenderConfig     rendering (render.sequence)
 
 A preset names a whole tree (`preset(name)`); a TOML file, the Python API's dict and the command
@@ -22,7 +23,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Optional
 
 from render.sequence import DEFAULT_DENOISE, DEFAULT_RESOLUTION, DEFAULT_SPP
-from scenes.appearance import DEFAULT_APPEARANCE, check_style
+from scenes.appearance import DEFAULT_APPEARANCE, DEFAULT_RANGES as _R, check_style, resolve_ranges
 from synth.sequence_io import FIRST_PERSON_PITCH_DEG, FIRST_PERSON_PRESET, GROUND_SIZE_M, THIRD_PERSON_SEED_OFFSET
 
 if TYPE_CHECKING:  # torch and trimesh load with the first GenerateConfig(), not with `import synth.config`
@@ -101,6 +102,39 @@ class CameraConfig:
 
 
 @dataclass
+class AppearanceRanges:
+    """The varied look's random draws (scenes.appearance): each [low, high] is drawn uniformly, each
+    weights list gives its choices' relative probabilities in the order its meaning names. The
+    studio look draws none of them."""
+    lighting_weights: tuple[float, float, float] = _R["lighting_weights"]  # ceiling panels, window (sun and sky through it), outdoors
+    room_size_m: tuple[float, float] = _R["room_size_m"]  # each side of the room's floor, grown where the action and the camera need more
+    room_height_m: tuple[float, float] = _R["room_height_m"]  # the room's height, grown likewise
+    ceiling_cct_k: tuple[float, float] = _R["ceiling_cct_k"]  # colour temperature of the ceiling panels, kelvin
+    window_sun_elevation_deg: tuple[float, float] = _R["window_sun_elevation_deg"]  # the sun above the horizon, seen through a window
+    outdoor_sun_elevation_deg: tuple[float, float] = _R["outdoor_sun_elevation_deg"]  # the sun above the horizon outdoors
+    turbidity: tuple[float, float] = _R["turbidity"]  # the sky's haze (Mitsuba sunsky)
+    skin_tone: tuple[float, float] = _R["skin_tone"]  # along the Monk Skin Tone scale: 0 = MST 1 (lightest) .. 9 = MST 10
+    camera_fov_x_deg: tuple[float, float] = _R["camera_fov_x_deg"]  # third-person horizontal field of view
+    camera_distance_scale: tuple[float, float] = _R["camera_distance_scale"]  # x the distance at which the action fills the frame
+    camera_elevation_deg: tuple[float, float] = _R["camera_elevation_deg"]  # third-person camera above the horizontal
+    camera_azimuth_deg: tuple[float, float] = _R["camera_azimuth_deg"]  # third-person camera around the action
+    camera_eye_height_m: tuple[float, float] = _R["camera_eye_height_m"]  # third-person camera centre above the floor
+    floor_weights: tuple[float, float, float, float] = _R["floor_weights"]  # wood, tiles, carpet, concrete
+    wall_weights: tuple[float, float, float, float] = _R["wall_weights"]  # plaster, tiles, panels, concrete
+    outdoor_ground_weights: tuple[float, float, float, float] = _R["outdoor_ground_weights"]  # grass, asphalt, paving, concrete
+    object_material_weights: tuple[float, float, float, float] = _R["object_material_weights"]  # plastic, painted metal, ceramic, metal (objects without a texture, distractors)
+    furniture_top_weights: tuple[float, float, float, float] = _R["furniture_top_weights"]  # wood, laminate, painted, stone
+    furniture_body_weights: tuple[float, float, float] = _R["furniture_body_weights"]  # the top's material, painted, laminate
+    furniture_leg_weights: tuple[float, float, float] = _R["furniture_leg_weights"]  # metal, painted, the top's material
+
+    def __post_init__(self):
+        try:
+            resolve_ranges(self)
+        except ValueError as e:
+            raise ValueError(f"appearance ranges: {e}") from None
+
+
+@dataclass
 class AppearanceConfig:
     """How the renders look, never what they show (docs/appearance.md)."""
     style: str = DEFAULT_APPEARANCE  # varied (domain-randomized, for training data) or studio (neutral grey)
@@ -110,6 +144,7 @@ class AppearanceConfig:
     # Unset: none in the studio look; 0-3 in the varied look, so a quarter of the tops stay bare and a
     # table or counter top, kept free 12 cm around the object and along the body's side, still holds them
     distractors: Optional[tuple[int, int]] = None
+    ranges: AppearanceRanges = field(default_factory=AppearanceRanges)
 
     def __post_init__(self):
         from scenes.distractors import check_count
@@ -121,7 +156,7 @@ class AppearanceConfig:
 
     def look_settings(self) -> dict:
         """scenes.appearance.look_for's keyword settings (the keys beside the style)."""
-        return {"distractors": self.distractors}
+        return {"distractors": self.distractors, "ranges": dataclasses.asdict(self.ranges)}
 
 
 @dataclass

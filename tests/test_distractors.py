@@ -213,6 +213,6 @@ def test_config_and_recorded_settings(tmp_path):
     seq.mkdir(parents=True)
     assert recorded_settings(seq) == {}
     write_json(tmp_path / "run" / "config.json", config_json(cfg))
-    assert recorded_settings(seq) == {"distractors": [1, 2]}
+    assert recorded_settings(seq)["distractors"] == [1, 2]
     look = sample_appearance("varied", 0, **recorded_settings(seq))
     assert 1 <= look["distractors"]["requested"] <= 2
