@@ -51,7 +51,7 @@ def _pick_candidates(lab: dict, valid: np.ndarray, n: int, c: int,
              - lab["depth_cm"] - lab["volume_cm3"])
     pick = np.array([i * c + int(np.argmax(score[i * c:(i + 1) * c])) for i in range(n)])
     ok = ok | spare
-    info = {"accepted": ok[pick].tolist(),
+    info = {"accepted": ok[pick].tolist(), "score": score[pick].tolist(),
             "reason": [str(lab["reason"][j]) if drawn[j] else "no_candidate" for j in pick],
             "candidates": c, "accepted_candidates": int(ok.sum()), "near_side": near[pick].tolist()}
     if lab.get("physics") is not None:
@@ -164,6 +164,9 @@ class PipelineConfig:
     # (saga.physics, ~0.3 s each; needs PipelineInputs.convex_parts) and the one that holds the most
     # is kept, as DexGraspNet filters its grasps in simulation
     physics_select: bool = True
+    # with physics_select, a sample whose kept grasp does not hold in two of the three tests draws
+    # grasp_candidates more, up to this many rounds in all; the best by the same ranking is kept
+    grasp_rounds: int = 2
 
     @classmethod
     def fast(cls, **overrides) -> "PipelineConfig":
@@ -292,36 +295,71 @@ class Pipeline:
             return (params.index(sel).detach(), mc.cpu().numpy()[pick], oc.cpu().numpy()[pick],
                     {"timings": t, "info": gi})
         if self.cfg.grasp_source == "bootstrap":
-            from saga.grasp.labels import grasp_labels
-            from saga.grasp.synthesize import synthesize_batch
-
             if inp.grasp_object is None or inp.phenotypes is None:
                 raise ValueError("grasp_source='bootstrap' needs PipelineInputs.grasp_object and .phenotypes")
-            cfg = replace(self.cfg.grasp_synth, device=str(self.bm.device))
-            # rejection sampling: c candidates per sample in one batch, keep an accepted one
             c = max(1, self.cfg.grasp_candidates)
-            m = n * c
-            poses = np.repeat(np.asarray(inp.pose, np.float32)[None], m, 0)
-            boxes = None if inp.support_box is None else np.repeat(np.asarray(inp.support_box)[None], m, 0)
-            phen = np.repeat(np.asarray(inp.phenotypes[:n], np.float32), c, 0)  # sample i owns rows i*c..i*c+c-1
             rng = np.random.default_rng(seed)
-            near_xy = np.asarray(inp.start_xy, np.float64) if self.cfg.prefer_near_side else None
-            params, cands, info = synthesize_batch(self.bm, inp.grasp_object, poses, boxes, phen, rng, cfg, near_xy)
-            lab = grasp_labels(self.bm, params, info["geom"], keep_vertices=True)
-            valid = info["valid"].cpu().numpy()
-            drawn = np.array([k is not None for k in cands])
-            verts = lab.pop("vertices")
-            self._check_body_volume(lab, verts, inp, drawn)
-            near = _near_side(self.bm, params, inp.start_xy, inp.pose[:2, 3]) if self.cfg.prefer_near_side else None
+            params, mc, oc, gi = self._bootstrap_round(inp, np.arange(n), c, rng, t)
+            gi["rounds"] = [1] * n
             t["grasp"] = 0.0
+            rounds = self.cfg.grasp_rounds if "physics_held" in gi else 1
+            for r in range(1, rounds):
+                # samples without an accepted grasp that holds in two of the physics tests draw again
+                need = [i for i in range(n) if not (gi["accepted"][i] and gi["physics_held"][i] >= 2)]
+                if not need:
+                    break
+                p2, mc2, oc2, g2 = self._bootstrap_round(inp, np.asarray(need), c, rng, t)
+                rows = []
+                for k, i in enumerate(need):
+                    gi["physics_tried"][i] += g2["physics_tried"][k]
+                    gi["rounds"][i] = r + 1
+                    if g2["score"][k] > gi["score"][i]:
+                        rows.append((i, k))
+                        for key in ("accepted", "reason", "near_side", "kind", "physics_held", "score"):
+                            gi[key][i] = g2[key][k]
+                if rows:  # row i of the kept grasps becomes row k of this round's
+                    sel = torch.arange(n)
+                    for i, k in rows:
+                        sel[i] = n + k
+                        mc[i], oc[i] = mc2[k], oc2[k]
+                    params = BodyParams.cat([params, p2]).index(sel)
+                gi["accepted_candidates"] += g2["accepted_candidates"]
             t["grasp_opt"] = time.perf_counter() - t0
-            holds = self._physics_holds(lab, verts, inp, drawn, c, t)
-            pick, gi = _pick_candidates(lab, valid, n, c, near, drawn, holds)
-            gi["kind"] = [None if cands[j] is None else cands[j].kind for j in pick]
-            sel = torch.as_tensor(pick, dtype=torch.long)
-            return (params.index(sel).detach(), lab["marker_contact"][pick].astype(np.float32),
-                    lab["object_contact"][pick].astype(np.float32), {"timings": t, "info": gi})
+            return params.detach(), mc, oc, {"timings": t, "info": gi}
         raise ValueError(f"unknown grasp_source {self.cfg.grasp_source!r} (vae, bootstrap)")
+
+    def _bootstrap_round(self, inp: PipelineInputs, samples: np.ndarray, c: int, rng: np.random.Generator,
+                         t: dict) -> tuple[BodyParams, np.ndarray, np.ndarray, dict]:
+        """c bootstrap candidates for each of the given samples (indices into inp.phenotypes), in one
+        batch, and the pick among them (_pick_candidates). -> (BodyParams (k,), marker contacts
+        (k, 143), object contacts (k, 2048), pick info with per-sample lists); adds t["physics"]."""
+        from saga.grasp.labels import grasp_labels
+        from saga.grasp.synthesize import synthesize_batch
+
+        k = len(samples)
+        m = k * c
+        cfg = replace(self.cfg.grasp_synth, device=str(self.bm.device))
+        poses = np.repeat(np.asarray(inp.pose, np.float32)[None], m, 0)
+        boxes = None if inp.support_box is None else np.repeat(np.asarray(inp.support_box)[None], m, 0)
+        # sample j owns rows j*c..j*c+c-1
+        phen = np.repeat(np.asarray(inp.phenotypes, np.float32)[np.asarray(samples)], c, 0)
+        near_xy = np.asarray(inp.start_xy, np.float64) if self.cfg.prefer_near_side else None
+        params, cands, info = synthesize_batch(self.bm, inp.grasp_object, poses, boxes, phen, rng, cfg, near_xy)
+        lab = grasp_labels(self.bm, params, info["geom"], keep_vertices=True)
+        valid = info["valid"].cpu().numpy()
+        drawn = np.array([x is not None for x in cands])
+        verts = lab.pop("vertices")
+        self._check_body_volume(lab, verts, inp, drawn)
+        near = _near_side(self.bm, params, inp.start_xy, inp.pose[:2, 3]) if self.cfg.prefer_near_side else None
+        tp = {}
+        holds = self._physics_holds(lab, verts, inp, drawn, c, tp)
+        if "physics" in tp:
+            t["physics"] = t.get("physics", 0.0) + tp["physics"]
+        pick, gi = _pick_candidates(lab, valid, k, c, near, drawn, holds)
+        gi["kind"] = [None if cands[j] is None else cands[j].kind for j in pick]
+        sel = torch.as_tensor(pick, dtype=torch.long)
+        return (params.index(sel).detach(), lab["marker_contact"][pick].astype(np.float32),
+                lab["object_contact"][pick].astype(np.float32), gi)
 
     def _physics_holds(self, lab: dict, vertices: np.ndarray, inp: PipelineInputs, drawn: np.ndarray, c: int,
                        timings: dict) -> Optional[np.ndarray]:

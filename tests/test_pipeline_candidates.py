@@ -75,6 +75,10 @@ def test_physics_selection_simulates_the_accepted_candidates_of_a_real_grasp_bat
     info = g["info"]
     assert "physics" in g["timings"] and info["physics_tried"][0] == info["accepted_candidates"]
     assert 0 <= info["physics_held_without_selection"][0] <= info["physics_held"][0] <= 3
+    # one round only when its kept grasp is accepted and holds in 2 tests, else a second round of 3
+    assert info["rounds"][0] in (1, 2)
+    if info["rounds"][0] == 1:
+        assert info["accepted"][0] and info["physics_held"][0] >= 2
     # off: nothing is simulated
     pipe = Pipeline(bm, None, None, None, replace(cfg, physics_select=False))
     _, _, _, g = pipe.grasp(inp, 1, seed=0)
