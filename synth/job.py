@@ -264,13 +264,14 @@ def _grasp_type(res, j: int):
 def _grasp_selection(res, j: int) -> Optional[dict]:
     """Sample j's physics selection (saga.pipeline PipelineConfig.physics_select): of its accepted
     candidates (`tried`), how many MuJoCo tests (static, squeeze, lift; 0-3) the kept grasp held, and
-    how many the grasp kept without physics would have held. None when no candidate was simulated."""
+    how many the grasp kept without physics would have held, and the rounds of candidates drawn. None
+    when no candidate was simulated."""
     g = (res.info or {}).get("grasp") or {}
     if "physics_held" not in g or j >= len(g["physics_held"]):
         return None
     return {"physics_tests_held": g["physics_held"][j],
             "without_physics_tests_held": g["physics_held_without_selection"][j],
-            "candidates_simulated": g["physics_tried"][j]}
+            "candidates_simulated": g["physics_tried"][j], "rounds": (g.get("rounds") or [1] * (j + 1))[j]}
 
 
 def compute_group(cfg: GenerateConfig, group: int, indices: list[int]) -> list:
