@@ -109,17 +109,23 @@ def _config(config, seed: Optional[int]) -> GenerateConfig:
 
 
 @contextmanager
-def _deterministic():
-    """torch's deterministic kernels for the call, as `synth generate`'s workers run (the same seed
-    then gives the same motion bit for bit at any thread count); the previous setting is restored."""
+def _deterministic(workers: int):
+    """torch's deterministic kernels and the threads of one of `workers` workers for the call, as
+    `synth generate`'s workers run (the same seed and thread count give the same motion bit for bit;
+    results differ between thread counts); the previous settings are restored."""
     import torch
 
+    from synth.runner import _threads_per_worker
+
     was, warn = torch.are_deterministic_algorithms_enabled(), torch.is_deterministic_algorithms_warn_only_enabled()
+    threads = torch.get_num_threads()
     torch.use_deterministic_algorithms(True, warn_only=True)
+    torch.set_num_threads(_threads_per_worker(workers))
     try:
         yield
     finally:
         torch.use_deterministic_algorithms(was, warn_only=warn)
+        torch.set_num_threads(threads)
 
 
 def generate_sequence(object, placement=None, seed: Optional[int] = None,
@@ -157,7 +163,7 @@ def generate_sequence(object, placement=None, seed: Optional[int] = None,
     from synth.job import compute_sequences
 
     k = max(1, cfg.samples_per_placement)
-    with _deterministic():
+    with _deterministic(cfg.workers):
         (_, seq), = compute_sequences(cfg, index // k, [obj], [index], placement=placement)
     if isinstance(seq, Exception):
         raise seq

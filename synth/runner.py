@@ -112,7 +112,8 @@ def commit_sequence(out: Path, seq_id: str, write: Callable[[Path], None]) -> Pa
 # --------------------------------------------------------------------------- driver (parent process)
 def _threads_per_worker(workers: int) -> int:
     """torch threads per worker: OMP_NUM_THREADS when the user set it (a shared box), else the
-    cores split between the workers (more threads than cores slows torch several-fold)."""
+    cores split between the configured workers (more threads than cores slows torch several-fold).
+    Results depend on it: the same seed and threads per worker give the same motion bit for bit."""
     env = os.environ.get("OMP_NUM_THREADS", "")
     if env.isdigit() and int(env) > 0:
         return int(env)
@@ -124,8 +125,9 @@ def _worker_init(threads: int):
 
     torch.set_num_threads(threads)
     # with more than one thread some CPU kernels sum in a varying order: the same seed then gave
-    # motions up to 2-3 mm apart (measured on the demo's plate sequence; bit-identical with this flag,
-    # no measurable cost). warn_only: an op without a deterministic kernel warns instead of failing.
+    # motions up to 2-3 mm apart between runs (the demo's plate sequence; bit-identical with this flag
+    # at the same thread count, no measurable cost). warn_only: an op without a deterministic kernel
+    # warns instead of failing.
     torch.use_deterministic_algorithms(True, warn_only=True)
 
 
@@ -215,7 +217,10 @@ def _executor(cfg: GenerateConfig, work: list[tuple[int, list[int]]]) -> Iterabl
         yield from _ray_executor(cfg, work)
         return
     if cfg.workers <= 1 or len(work) <= 1:
-        _worker_init(_threads_per_worker(1))
+        # as many threads as each of cfg.workers would have: torch's CPU kernels give results that
+        # depend on the thread count (1 vs 2 threads: motions up to 13 cm apart on a 2-core Xeon), so
+        # `--only` and a one-group run must compute as the whole run's workers did
+        _worker_init(_threads_per_worker(cfg.workers))
         for g, idx in work:
             yield run_group(cfg, g, idx)
         return

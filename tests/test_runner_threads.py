@@ -27,3 +27,20 @@ def test_workers_run_torch_deterministically():
     finally:
         torch.use_deterministic_algorithms(before[0])
         torch.set_num_threads(before[1])
+
+
+def test_a_one_group_run_computes_with_the_threads_of_the_configured_workers(monkeypatch):
+    """torch's results depend on the thread count: `--only` (one group, in process) must compute as
+    each of the whole run's workers did, not with all the cores."""
+    import synth.runner as runner
+    from synth.config import GenerateConfig
+
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    monkeypatch.setattr(runner, "cpu_cores", lambda: 8)
+    seen = []
+    monkeypatch.setattr(runner, "_worker_init", lambda threads: seen.append(threads))
+    monkeypatch.setattr(runner, "run_group", lambda cfg, g, idx: [{"id": g}])
+    for workers, want in ((4, 2), (8, 1), (1, 8)):
+        cfg = GenerateConfig(workers=workers)
+        assert list(runner._executor(cfg, [(0, [0])])) == [[{"id": 0}]]
+        assert seen[-1] == want, (workers, seen)
