@@ -18,7 +18,8 @@ def box_batch():
     obj = load_builtin(ids=["sugar_box"])[0]
     g = prepare_object(obj)
     rng = np.random.default_rng(3)
-    pls = [sample_placement(rng, obj, height_range=(0.8, 1.3)) for _ in range(8)]
+    # pedestals: the box alone on its support (furniture tops and the stance they leave: tests/test_furniture.py)
+    pls = [sample_placement(rng, obj, height_range=(0.8, 1.3), support="pedestal") for _ in range(8)]
     phen = np.stack([sample_phenotype(rng) for _ in range(8)])
     cfg = SynthConfig(ik_steps=160, close_steps=140)  # the bound on steps
     return build_grasp_batch(default_body(), g, pls, phen, seed=0, cfg=cfg)

@@ -127,6 +127,15 @@ def hand_limit_excess(hand: torch.Tensor, side: str = "R") -> torch.Tensor:
     return torch.relu(t["lo"].to(a) - a) + torch.relu(a - t["hi"].to(a))
 
 
+def clamp_hand(hand: torch.Tensor, side: str = "R") -> torch.Tensor:
+    """(B, 19, 3) -> (B, 19, 3) the nearest pose inside the ranges: each angle clamped to its range
+    (the per-joint axes are orthonormal, so the angles map back by the transpose)."""
+    t = _hand_limit_table(str(hand.device))
+    a = hand_angles(hand, side)
+    a = torch.minimum(torch.maximum(a, t["lo"].to(a)), t["hi"].to(a))
+    return torch.einsum("bja,jac->bjc", a, t[side].to(a))
+
+
 def hand_limit_loss(hand: torch.Tensor, side: str = "R") -> torch.Tensor:
     """(B, 19, 3) -> (B,) squared excess (rad^2) over the human finger joint ranges."""
     return hand_limit_excess(hand, side).square().flatten(1).sum(1)

@@ -34,7 +34,7 @@ import numpy as np
 import torch
 
 from saga.body.model import BODY_BONES, BodyModel, BodyParams, HAND_BONES
-from saga.body.priors import hand_limit_loss
+from saga.body.priors import clamp_hand, hand_limit_loss
 from saga.body.rotations import matrix_to_rot6d, rot6d_to_matrix
 from saga.grasp import losses as L
 from saga.grasp.optimize import Evaluator, body_limit_loss, run_stage, _body_prior
@@ -781,6 +781,8 @@ def synthesize_batch(bm: BodyModel, gobj: GraspObject, poses: np.ndarray, suppor
     p = run_stage(p, ["right_hand", "body_pose", "transl", "global_orient"], cfg.close_steps, cfg.close_lr, e_close,
                   cfg.patience, 1e-4)
     p = close_until_contact(p, ev, geom, part_w, parts, cfg)
+    # the gradient stage's limit term is soft (up to 0.02 rad over a range in a can wrap): project
+    p = p.replace(right_hand=clamp_hand(p.right_hand.detach()))
     p = finish_pose(bm, p, geom, cfg, ev=ev)
     ev.unfreeze()
     with torch.no_grad():
