@@ -26,6 +26,9 @@ from saga.motion_opt import GraspMotionOpt, MotionOptConfig, MotionOptInputs
 from saga.objgeom import ObjectGeometry, aabb_sdf
 
 
+HOLD_SCORE = 12.0  # per physics test held: three outrank the near side (20), nothing outranks acceptance
+
+
 def _pick_candidates(lab: dict, valid: np.ndarray, n: int, c: int,
                      near: Optional[np.ndarray] = None, drawn: Optional[np.ndarray] = None,
                      holds: Optional[np.ndarray] = None) -> tuple[np.ndarray, dict]:
@@ -47,7 +50,7 @@ def _pick_candidates(lab: dict, valid: np.ndarray, n: int, c: int,
     spare = lab["accepted"] & drawn & ~valid
     near = np.zeros(len(ok), bool) if near is None else np.asarray(near, bool)
     holds = np.zeros(len(ok)) if holds is None else np.asarray(holds, np.float64)
-    score = (ok * 100.0 + spare * 50.0 + (ok | spare) * (near * 20.0 + holds * 12.0) + lab["contact"] * 10.0
+    score = (ok * 100.0 + spare * 50.0 + (ok | spare) * (near * 20.0 + holds * HOLD_SCORE) + lab["contact"] * 10.0
              - lab["depth_cm"] - lab["volume_cm3"])
     pick = np.array([i * c + int(np.argmax(score[i * c:(i + 1) * c])) for i in range(n)])
     ok = ok | spare
@@ -55,7 +58,7 @@ def _pick_candidates(lab: dict, valid: np.ndarray, n: int, c: int,
             "reason": [str(lab["reason"][j]) if drawn[j] else "no_candidate" for j in pick],
             "candidates": c, "accepted_candidates": int(ok.sum()), "near_side": near[pick].tolist()}
     if lab.get("physics") is not None:
-        base = score - (ok | spare) * holds * 12.0  # what the pick would be without physics
+        base = score - ok * holds * HOLD_SCORE  # what the pick would be without physics (ok now has spare)
         pick0 = np.array([i * c + int(np.argmax(base[i * c:(i + 1) * c])) for i in range(n)])
         info["physics_held"] = holds[pick].astype(int).tolist()
         info["physics_held_without_selection"] = holds[pick0].astype(int).tolist()
