@@ -191,10 +191,36 @@ def prepare_out(cfg: GenerateConfig) -> Path:
                          f"or choose a new --out")
     write_json(cfg_path, new)
     manifest.repair(out / "manifest.jsonl")
+    _record_unlisted(out, max(1, cfg.samples_per_placement))
     # partial sequences from a killed run are redone
     for tmp in (out / "sequences").glob(".tmp-*") if (out / "sequences").exists() else []:
         shutil.rmtree(tmp, ignore_errors=True)
     return out
+
+
+def _record_unlisted(out: Path, k: int) -> None:
+    """A run killed between a sequence's commit (its DONE) and its manifest line leaves a finished
+    sequence the manifest does not list as done, and --resume skips it: append its record, rebuilt
+    from its meta.json ("recovered": true)."""
+    seqs = out / "sequences"
+    if not seqs.exists():
+        return
+    listed = manifest.latest(out / "manifest.jsonl")
+    for done in sorted(seqs.glob("seq_*/DONE")):
+        seq_id = done.parent.name
+        if listed.get(seq_id, {}).get("status") == "done":
+            continue
+        try:
+            meta = json.loads((done.parent / "meta.json").read_text())
+        except (OSError, ValueError):
+            meta = {}
+        i = index_of(seq_id)
+        rec = {"id": seq_id, "index": i, "group": i // k, "status": "done", "recovered": True,
+               "object": meta.get("object"), "timings": meta.get("timings", {}), "metrics": meta.get("quality", {})}
+        for key, src in (("placement", "placement"), ("seed", "sample_seed"), ("start_pose", "start_pose")):
+            if src in meta:
+                rec[key] = meta[src]
+        manifest.append(out / "manifest.jsonl", rec)
 
 
 def plan(cfg: GenerateConfig) -> list[tuple[int, list[int]]]:

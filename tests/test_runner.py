@@ -128,6 +128,23 @@ def test_kill_then_resume(tmp_path):
     assert not list((out / "sequences").glob(".tmp-*"))
 
 
+def test_resume_lists_a_sequence_committed_just_before_the_kill(tmp_path):
+    """Killed between a sequence's DONE and its manifest line: --resume skips the finished sequence
+    and appends its record, rebuilt from its meta.json, so the manifest lists every sequence."""
+    out = tmp_path / "m"
+    _gen(out, "--count", "3")
+    lines = (out / "manifest.jsonl").read_text().splitlines()
+    kept = [ln for ln in lines if json.loads(ln).get("id") != "seq_00001"]
+    (out / "manifest.jsonl").write_text("\n".join(kept) + "\n")
+    before = _digests(out)
+    _gen(out, "--count", "3", "--resume")
+    assert _digests(out) == before  # nothing recomputed
+    latest = manifest.latest(out / "manifest.jsonl")
+    assert sorted(latest) == ["seq_00000", "seq_00001", "seq_00002"]
+    assert latest["seq_00001"]["status"] == "done" and latest["seq_00001"]["recovered"]
+    assert latest["seq_00001"]["index"] == 1 and "recovered" not in latest["seq_00000"]
+
+
 def test_resume_with_changed_config_is_refused(tmp_path):
     out = tmp_path / "c"
     _gen(out, "--count", "2", "--seed", "1")
