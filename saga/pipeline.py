@@ -62,7 +62,7 @@ def _pick_candidates(lab: dict, valid: np.ndarray, n: int, c: int,
         pick0 = np.array([i * c + int(np.argmax(base[i * c:(i + 1) * c])) for i in range(n)])
         info["physics_held"] = holds[pick].astype(int).tolist()
         info["physics_held_without_selection"] = holds[pick0].astype(int).tolist()
-        info["physics_tried"] = [int((ok | spare)[i * c:(i + 1) * c].sum()) for i in range(n)]
+        info["physics_tried"] = [int(ok[i * c:(i + 1) * c].sum()) for i in range(n)]
     return pick, info
 
 
@@ -354,10 +354,7 @@ class Pipeline:
         verts = lab.pop("vertices")
         self._check_body_volume(lab, verts, inp, drawn)
         near = _near_side(self.bm, params, inp.start_xy, inp.pose[:2, 3]) if self.cfg.prefer_near_side else None
-        tp = {}
-        holds = self._physics_holds(lab, verts, inp, drawn, c, tp)
-        if "physics" in tp:
-            t["physics"] = t.get("physics", 0.0) + tp["physics"]
+        holds = self._physics_holds(lab, verts, inp, drawn, c, t)
         pick, gi = _pick_candidates(lab, valid, k, c, near, drawn, holds)
         gi["kind"] = [None if cands[j] is None else cands[j].kind for j in pick]
         sel = torch.as_tensor(pick, dtype=torch.long)
@@ -368,8 +365,8 @@ class Pipeline:
                        timings: dict) -> Optional[np.ndarray]:
         """(m,) int: the physics tests each accepted candidate holds (saga.physics.held_tests, 0-3),
         0 for the others; None without physics_select, convex parts or a choice (c candidates per
-        sample). The right hand grasps (a
-        left-hand run grasps in the mirrored world). vertices (m, V, 3). Adds timings["physics"]."""
+        sample). The right hand grasps (a left-hand run grasps in the mirrored world).
+        vertices (m, V, 3). Adds the seconds to timings["physics"]."""
         if not self.cfg.physics_select or not inp.convex_parts or inp.mesh_vertices is None or c <= 1:
             return None  # off, no parts, or one candidate per sample: nothing to choose between
         from saga.physics import held_tests, placed_object, simulate_body_grasp
@@ -385,7 +382,7 @@ class Pipeline:
             res = simulate_body_grasp(np.asarray(vertices[j], np.float64), dom, self.bm.bone_labels, parts, mp, "R")
             holds[j] = held_tests(res)
         lab["physics"] = holds
-        timings["physics"] = time.perf_counter() - t0
+        timings["physics"] = timings.get("physics", 0.0) + time.perf_counter() - t0
         return holds
 
     def _check_body_volume(self, lab: dict, vertices: np.ndarray, inp: PipelineInputs, valid: np.ndarray) -> None:

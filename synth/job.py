@@ -271,7 +271,7 @@ def _grasp_selection(res, j: int) -> Optional[dict]:
         return None
     return {"physics_tests_held": g["physics_held"][j],
             "without_physics_tests_held": g["physics_held_without_selection"][j],
-            "candidates_simulated": g["physics_tried"][j], "rounds": (g.get("rounds") or [1] * (j + 1))[j]}
+            "candidates_simulated": g["physics_tried"][j], "rounds": g["rounds"][j] if "rounds" in g else 1}
 
 
 def compute_group(cfg: GenerateConfig, group: int, indices: list[int]) -> list:
