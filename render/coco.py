@@ -16,8 +16,9 @@ pixels (x, y the top-left corner of the first pixel), area the mask's pixel coun
 Keypoints: the COCO keypoints regressed from the body mesh with the regressor that ships with
 Anny (`anny.keypoints.KeypointsRegressor.coco`: fixed vertex weights, so they follow any pose and
 body shape), or a scene keypoint track named "coco" when there is one. Each is projected with the
-camera's K (pixel (0, 0) is the top-left image corner) and flagged as COCO does: v = 0 (not
-labelled, x = y = 0) behind the camera or outside the image; v = 1 (labelled, not visible) when the
+camera's K and lens model (render.camera.project: pinhole or equidistant fisheye; pixel (0, 0) is
+the top-left image corner) and flagged as COCO does: v = 0 (not labelled, x = y = 0) behind the
+camera or outside the image (for a fisheye: on a pixel outside its image circle); v = 1 (labelled, not visible) when the
 surface the depth label sees at its pixel is more than `2 d + 2 cm` in front of it, d being the
 keypoint's depth under the skin (its distance to the nearest body vertex in that frame; a ray
 through a limb travels up to twice its radius inside it at 30 degrees); v = 2 otherwise.
@@ -29,6 +30,7 @@ from typing import Optional
 
 import numpy as np
 
+from render.camera import in_view, project
 from scenes.scene import SEGMENT_IDS, AnimatedScene
 
 COCO_KEYPOINTS = ["nose", "left_eye", "right_eye", "left_ear", "right_ear", "left_shoulder", "right_shoulder",
@@ -94,11 +96,14 @@ def depth_under_skin(points: np.ndarray, vertices: np.ndarray) -> np.ndarray:
     return np.sqrt(d2)
 
 
-def keypoint_flags(uv: np.ndarray, z: np.ndarray, depth: np.ndarray, under_skin: np.ndarray) -> np.ndarray:
+def keypoint_flags(uv: np.ndarray, z: np.ndarray, depth: np.ndarray, under_skin: np.ndarray,
+                   inside: Optional[np.ndarray] = None) -> np.ndarray:
     """(K,) COCO visibility 0/1/2 of keypoints at pixels uv (K, 2) with camera depth z (K,), given the
-    planar depth label (H, W) (0 = no surface) and each keypoint's depth under the skin (K,)."""
+    planar depth label (H, W) (0 = no surface) and each keypoint's depth under the skin (K,).
+    inside: render.camera.in_view's (K,) mask (a fisheye's image circle); None: a pinhole's."""
     H, W = depth.shape
-    inside = (z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
+    if inside is None:
+        inside = (z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
     v = np.zeros(len(z), np.int64)
     i = np.nonzero(inside)[0]
     d = depth[uv[i, 1].astype(int), uv[i, 0].astype(int)]
@@ -146,8 +151,9 @@ class CocoWriter:
                 else np.zeros(len(COCO_KEYPOINTS))
         return self._under[t]
 
-    def add(self, camera: str, t: int, K: np.ndarray, world_to_cam: np.ndarray, labels: dict) -> None:
-        """One rendered frame of one camera: labels as Renderer.labels() returns them."""
+    def add(self, camera: str, t: int, K: np.ndarray, world_to_cam: np.ndarray, labels: dict, lens=None) -> None:
+        """One rendered frame of one camera: labels as Renderer.labels() returns them; lens: the
+        camera's render.camera.Lens (None: pinhole)."""
         image_id = len(self.images) + 1
         self.images.append({"id": image_id, "file_name": f"rgb/{camera}/{t:04d}.png", "width": self.width,
                             "height": self.height, "camera": camera, "frame": int(t),
@@ -158,10 +164,9 @@ class CocoWriter:
             ann = self._ann(image_id, PERSON, body)
             if self.kp3d is not None:
                 M = np.asarray(world_to_cam, np.float64)
-                pc = self.kp3d[t] @ M[:3, :3].T + M[:3, 3]
-                z = pc[:, 2]
-                uv = (pc[:, :2] / np.where(np.abs(z) < 1e-9, 1e-9, z)[:, None]) @ K[:2, :2].T + K[:2, 2]
-                flags = keypoint_flags(uv, z, labels["depth"], self._under_skin(t))
+                uv, z = project(K, lens, self.kp3d[t] @ M[:3, :3].T + M[:3, 3])
+                flags = keypoint_flags(uv, z, labels["depth"], self._under_skin(t),
+                                       in_view(uv, z, K, lens, self.width, self.height))
                 kp = np.concatenate([np.where(flags[:, None] > 0, uv, 0.0), flags[:, None]], 1)
                 ann["keypoints"] = [round(float(x), 2) if j % 3 < 2 else int(x) for j, x in enumerate(kp.ravel())]
                 ann["num_keypoints"] = int((flags > 0).sum())

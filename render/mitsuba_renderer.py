@@ -29,7 +29,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from render.camera import camera_rays, mitsuba_sensor_params, mitsuba_to_world, pixel_rays, scale_intrinsics
+from render.camera import PINHOLE, camera_rays, mitsuba_sensor_params, mitsuba_to_world, pixel_rays, scale_intrinsics
 from render.materials import EXTRA_LIGHT_KINDS, mitsuba_light
 from scenes.scene import SEGMENT_IDS, AnimatedScene, Camera, Light, Material, MeshTrack
 
@@ -177,6 +177,7 @@ class Renderer:
             raise ValueError("scene has no cameras to render")
         self.cameras: list[Camera] = [scene.camera(n) for n in names]
         self.K = {c.name: scale_intrinsics(c.K, (c.width, c.height), (self.width, self.height)) for c in self.cameras}
+        self.lens = {c.name: c.lens or PINHOLE for c in self.cameras}  # render.camera.Lens per camera
         self.vertex_colors = vertex_colors or {}
         self.frame = -1
         self._cam_rays: dict = {}
@@ -327,10 +328,16 @@ class Renderer:
 
     def _sensor(self, c: Camera) -> dict:
         mi = self.mi
+        if self.lens[c.name].fisheye:  # render.fisheye: a Python sensor, rays as camera_rays gives them
+            from render.fisheye import register, sensor_params
+
+            register()
+            lens = {**sensor_params(self.K[c.name], self.lens[c.name]), "far_clip": float(c.far)}
+        else:
+            lens = {"type": "perspective", **mitsuba_sensor_params(self.K[c.name], self.width, self.height),
+                    "near_clip": float(c.near), "far_clip": float(c.far)}
         return {
-            "type": "perspective",
-            **mitsuba_sensor_params(self.K[c.name], self.width, self.height),
-            "near_clip": float(c.near), "far_clip": float(c.far),
+            **lens,
             "to_world": mi.ScalarTransform4f(mitsuba_to_world(c.world_to_cam[0]).tolist()),
             "sampler": {"type": self.sampler, "sample_count": self.spp},
             "film": {"type": "hdrfilm", "width": self.width, "height": self.height, "pixel_format": "rgb",
@@ -441,7 +448,8 @@ class Renderer:
     def labels(self, camera: str) -> dict[str, np.ndarray]:
         """Exact label passes of the current frame, one ray per pixel centre.
 
-        Returns depth (H, W) float32 planar depth along the optical axis (0 = no hit),
+        Returns depth (H, W) float32 planar depth along the optical axis, for every lens model
+        (0 = no hit, or a fisheye pixel outside the image circle),
         normal (H, W, 3) float32 world shading normal (0 = no hit), segmentation (H, W)
         int32 SEGMENT_IDS, instance (H, W) int32 (index into self.tracks, -1 = none),
         contact_object / contact_body (H, W) float32 per-vertex 'contact' labels
@@ -452,10 +460,11 @@ class Renderer:
         self._prepare(camera)
         W, H = self.width, self.height
         if camera not in self._cam_rays:
-            self._cam_rays[camera] = camera_rays(self.K[camera], W, H)
+            self._cam_rays[camera] = camera_rays(self.K[camera], W, H, self.lens[camera])
         o, d, cos = pixel_rays(self.K[camera], self.world_to_cam(camera), W, H, self._cam_rays[camera])
         N = W * H
         dist, track, prim, normal = self._cast(o, d)
+        track = np.where(cos > 0, track, -1)  # a fisheye's pixels outside its image circle have no ray
         seg = np.zeros(N, np.int32)
         c_obj = np.zeros(N, np.float32)
         c_body = np.zeros(N, np.float32)

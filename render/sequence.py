@@ -22,6 +22,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from render.camera import in_view, project
 from render.exr import CHANNELS, write_frame_exr
 from render.mitsuba_renderer import Renderer
 from scenes.scene import SEGMENT_IDS, AnimatedScene
@@ -43,11 +44,14 @@ def to_srgb8(rgb: np.ndarray) -> np.ndarray:
     return np.array(bmp.convert(mi.Bitmap.PixelFormat.RGB, mi.Struct.Type.UInt8, srgb_gamma=True))
 
 
-def keypoint_visibility(uv: np.ndarray, z: np.ndarray, depth: np.ndarray, tolerance: float) -> np.ndarray:
+def keypoint_visibility(uv: np.ndarray, z: np.ndarray, depth: np.ndarray, tolerance: float,
+                        inside: Optional[np.ndarray] = None) -> np.ndarray:
     """(K,) bool: in front of the camera, inside the image and not behind the depth map
-    by more than `tolerance` metres at its pixel (background pixels do not occlude)."""
+    by more than `tolerance` metres at its pixel (background pixels do not occlude).
+    inside: render.camera.in_view's (K,) mask (a fisheye's image circle); None: a pinhole's."""
     H, W = depth.shape
-    inside = (z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
+    if inside is None:
+        inside = (z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
     vis = np.zeros(len(z), bool)
     i = np.nonzero(inside)[0]
     d = depth[uv[i, 1].astype(int), uv[i, 0].astype(int)]
@@ -118,15 +122,13 @@ def render_sequence(scene: AnimatedScene, out_dir, cameras: Optional[Sequence[st
             timings["labels_s"] += t2 - t1
             timings["write_s"] += time.perf_counter() - t2
             cam = scene.camera(c)
-            K = r.K[c]
+            K, lens = r.K[c], r.lens[c]
             for name, (pos, _) in scene.keypoints.items():
                 P = np.asarray(pos[t], np.float64)
                 M = cam.world_to_cam[t]
-                pc = P @ M[:3, :3].T + M[:3, 3]
-                z = pc[:, 2]
-                uv = (pc[:, :2] / np.where(np.abs(z) < 1e-9, 1e-9, z)[:, None]) @ K[:2, :2].T + K[:2, 2]
+                uv, z = project(K, lens, P @ M[:3, :3].T + M[:3, 3])  # the camera's lens model
                 tol = _tolerance(keypoint_tolerance, name)
-                vis = keypoint_visibility(uv, z, lab["depth"], tol)
+                vis = keypoint_visibility(uv, z, lab["depth"], tol, in_view(uv, z, K, lens, W, H))
                 a = kp_ann[name]["cameras"][c]
                 a["uv"].append(uv.round(3).tolist())
                 a["depth"].append(z.round(5).tolist())
@@ -135,7 +137,7 @@ def render_sequence(scene: AnimatedScene, out_dir, cameras: Optional[Sequence[st
             pix_counts[c]["body"].append(int((lab["contact_body"] > 0.5).sum()))
             if coco_writer is not None:
                 t3 = time.perf_counter()
-                coco_writer.add(c, t, K, cam.world_to_cam[t], lab)
+                coco_writer.add(c, t, K, cam.world_to_cam[t], lab, lens=lens)
                 timings["coco_s"] += time.perf_counter() - t3
     t0 = time.perf_counter()
     ann = {
@@ -144,10 +146,10 @@ def render_sequence(scene: AnimatedScene, out_dir, cameras: Optional[Sequence[st
         "width": W, "height": H, "spp": r.spp, "seed": seed, "variant": r.variant,
         "pixel_filter": r.rfilter, "denoised": r.denoise, "denoiser": _denoiser_info(r),
         "exr_channels": CHANNELS,
-        "depth": "planar depth along the optical axis in metres, 0 where no surface",
+        "depth": "planar depth along the optical axis in metres (every lens model), 0 where no surface",
         "segmentation_ids": dict(SEGMENT_IDS),
         "cameras": {c: {"width": W, "height": H, "convention": "opencv (x right, y down, z forward)",
-                        "K": r.K[c].tolist(),
+                        "K": r.K[c].tolist(), "lens": r.lens[c].to_json(),
                         "world_to_cam": np.asarray(scene.camera(c).world_to_cam)[frame_ids].tolist()} for c in cams},
         "keypoints": kp_ann,
         "keypoint_tolerance_m": {n: _tolerance(keypoint_tolerance, n) for n in scene.keypoints},

@@ -2,7 +2,8 @@
 
 world_to_cam maps world points p to camera points R p + t with rows of R = the
 camera's (right, down, forward) axes in world coordinates. Pixels: u = fx x/z + cx,
-v = fy y/z + cy, (0, 0) the top-left image corner (see scenes/scene.py).
+v = fy y/z + cy, (0, 0) the top-left image corner (see scenes/scene.py); the egocentric camera may
+instead be an equidistant fisheye (render.camera: u = fx theta x/r + cx, ...).
 """
 from __future__ import annotations
 
@@ -13,7 +14,8 @@ import numpy as np
 from scenes.scene import Camera
 
 # Horizontal FOV (deg), default resolution, near clip and mount of the first-person presets.
-# HoloLens 2 PV camera ~64.7 deg at 16:9; Project Aria RGB ~110 deg (a fisheye, here a pinhole).
+# HoloLens 2 PV camera ~64.7 deg at 16:9; Project Aria RGB ~110 deg (a fisheye, here a pinhole unless
+# lens="fisheye": then an equidistant fisheye of FISHEYE_FOV_DEG, render.camera).
 # ahead: the camera centre sits this far (m) in front of the eyes' midpoint along the face
 # direction, as a head-worn device does. At the eyes it would be inside the head (Anny: 0.8-1.7 cm
 # under the skin) and see the inside of the head and neck; 5 cm ahead it is 2.2-2.7 cm clear of
@@ -22,6 +24,11 @@ FIRST_PERSON_PRESETS = {
     "hololens2": {"fov_x_deg": 66.0, "width": 1280, "height": 720, "near": 0.01, "ahead": 0.05},
     "aria": {"fov_x_deg": 110.0, "width": 1024, "height": 1024, "near": 0.01, "ahead": 0.05},
 }
+
+LENSES = ("pinhole", "fisheye")
+# Field of view (deg) of the egocentric fisheye, across its image circle: the ~150 deg of head-worn
+# devices' wide cameras (Project Aria's SLAM cameras, Quest tracking cameras)
+FISHEYE_FOV_DEG = 150.0
 
 
 def _normalize(v: np.ndarray) -> np.ndarray:
@@ -90,14 +97,20 @@ def anny_head_frames(bone_poses: np.ndarray, bone_labels: list[str]):
 def first_person_camera(head_positions: np.ndarray, head_forward: np.ndarray, head_up: np.ndarray,
                         preset: str = "hololens2", width: Optional[int] = None, height: Optional[int] = None,
                         name: Optional[str] = None, fov_x_deg: Optional[float] = None, pitch_deg: float = 0.0,
-                        ahead: Optional[float] = None) -> Camera:
+                        ahead: Optional[float] = None, lens: str = "pinhole") -> Camera:
     """Egocentric camera of a head-worn device.
 
     head_positions (T, 3): the eyes' midpoint; head_forward, head_up (T, 3): the face direction and
     the head's up. The camera centre is `ahead` m (default: the preset's) in front of the eyes along
     head_forward; its axis is pitched `pitch_deg` below head_forward (devices look below the gaze to
     see the hands).
+
+    lens: "pinhole" (fov_x_deg default: the preset's) or "fisheye": an equidistant fisheye
+    (render.camera) whose image circle, fov_x_deg across (default FISHEYE_FOV_DEG), spans the image
+    width; pixels outside the circle (the corners, and top and bottom of a landscape image) see nothing.
     """
+    if lens not in LENSES:
+        raise ValueError(f"unknown lens {lens!r} (have {', '.join(LENSES)})")
     if preset not in FIRST_PERSON_PRESETS:
         raise ValueError(f"unknown first-person preset {preset!r} (have {sorted(FIRST_PERSON_PRESETS)})")
     p = FIRST_PERSON_PRESETS[preset]
@@ -111,6 +124,12 @@ def first_person_camera(head_positions: np.ndarray, head_forward: np.ndarray, he
         up = _normalize(up - (up * fwd).sum(-1, keepdims=True) * fwd)
         fwd, up = fwd * np.cos(a) - up * np.sin(a), up * np.cos(a) + fwd * np.sin(a)
     E = world_to_cam_from_axes(pos, fwd, up)
+    if lens == "fisheye":
+        from render.camera import fisheye_intrinsics, fisheye_lens
+
+        fov = float(fov_x_deg or FISHEYE_FOV_DEG)
+        return Camera(name=name or f"first_person_{preset}", width=w, height=h, K=fisheye_intrinsics(w, h, fov),
+                      world_to_cam=E, near=p["near"], far=100.0, lens=fisheye_lens(fov))
     return Camera(name=name or f"first_person_{preset}", width=w, height=h,
                   K=intrinsics(w, h, fov_x_deg or p["fov_x_deg"]), world_to_cam=E, near=p["near"], far=100.0)
 

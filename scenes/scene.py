@@ -8,15 +8,19 @@ Conventions (written once, used everywhere):
 - the body faces -y in its own rest frame (Anny's convention); the right hand grasps;
 - time: `num_frames` samples at `fps` (SAGA: 61 frames at 30 fps = 2 s);
 - cameras use the OpenCV convention: camera x right, y down, z forward (optical axis);
-  `world_to_cam[t]` maps world points to camera coordinates, pixel = K @ (x/z, y/z, 1);
+  `world_to_cam[t]` maps world points to camera coordinates, pixel = K @ (x/z, y/z, 1) for a
+  pinhole (a fisheye camera: render.camera's equidistant model with the same K);
   (0, 0) is the top-left corner of the image, so pixel centres sit at integer + 0.5.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import TYPE_CHECKING, Optional
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from render.camera import Lens
 
 # Segmentation ids shared by renderer, USD writer and dataset reader.
 SEGMENT_IDS: dict[str, int] = {
@@ -110,7 +114,8 @@ class MeshTrack:
 
 @dataclass
 class Camera:
-    """A pinhole camera, OpenCV convention (x right, y down, z forward)."""
+    """A camera, OpenCV convention (x right, y down, z forward): a pinhole, or the lens model of
+    `lens` (render.camera.Lens, e.g. an equidistant fisheye) with the same K."""
     name: str
     width: int
     height: int
@@ -118,6 +123,7 @@ class Camera:
     world_to_cam: np.ndarray  # (T, 4, 4) float64 extrinsics per frame
     near: float = 0.01
     far: float = 100.0
+    lens: Optional["Lens"] = None  # render.camera.Lens; None: pinhole
 
     @property
     def cam_to_world(self) -> np.ndarray:
@@ -125,16 +131,24 @@ class Camera:
         return np.linalg.inv(self.world_to_cam)
 
     @property
+    def fisheye(self) -> bool:
+        return self.lens is not None and self.lens.fisheye
+
+    @property
     def fov_x_deg(self) -> float:
+        """Horizontal field of view through the principal point, across the image width."""
+        if self.fisheye:  # equidistant: theta = r / f
+            return float(np.degrees(self.width / self.K[0, 0]))
         return float(np.degrees(2 * np.arctan(self.width / (2 * self.K[0, 0]))))
 
     def project(self, points: np.ndarray, t: int) -> tuple[np.ndarray, np.ndarray]:
-        """points (N, 3) world -> (pixels (N, 2) in (u, v), planar depth (N,) along the optical axis)."""
+        """points (N, 3) world -> (pixels (N, 2) in (u, v), planar depth (N,) along the optical axis),
+        through the camera's lens model (render.camera.project)."""
+        from render.camera import project  # numpy only
+
         M = self.world_to_cam[t]
-        pc = points @ M[:3, :3].T + M[:3, 3]
-        z = pc[:, 2]
-        uv = (pc[:, :2] / np.where(np.abs(z) < 1e-12, 1e-12, z)[:, None]) @ self.K[:2, :2].T + self.K[:2, 2]
-        return uv, z
+        pc = np.asarray(points, np.float64) @ M[:3, :3].T + M[:3, 3]
+        return project(self.K, self.lens, pc)
 
 
 @dataclass

@@ -430,6 +430,16 @@ class _Writer:
             np.asarray(c.K, np.float64).tolist()))
         prim.CreateAttribute("saga:imageSize", Sdf.ValueTypeNames.Int2, custom=True).Set(Gf.Vec2i(c.width, c.height))
         prim.CreateAttribute("saga:name", Sdf.ValueTypeNames.String, custom=True).Set(c.name)
+        # the lens model: UsdGeom.Camera is a pinhole; a fisheye's projection is only in these attributes
+        # (its focalLength / apertures are the pinhole with the same K: exact at the principal point only)
+        fisheye = c.lens is not None and c.lens.fisheye
+        prim.CreateAttribute("saga:lens", Sdf.ValueTypeNames.Token, custom=True).Set(
+            "fisheye_equidistant" if fisheye else "pinhole")
+        if fisheye:
+            prim.CreateAttribute("saga:lensMaxAngleDeg", Sdf.ValueTypeNames.Double, custom=True).Set(
+                float(c.lens.max_angle_deg))
+            prim.CreateAttribute("saga:opencvFisheyeD", Sdf.ValueTypeNames.Double4, custom=True).Set(
+                Gf.Vec4d(0.0, 0.0, 0.0, 0.0))
         op = cam.AddTransformOp()
         c2w = c.cam_to_world @ _CV_TO_USD_CAM
         for t in range(self.T):

@@ -86,12 +86,17 @@ class CameraConfig:
     names: list[str] = field(default_factory=lambda: list(CAMERAS))  # rendered: first (egocentric), third
     first_person_preset: str = FIRST_PERSON_PRESET  # scenes.cameras.FIRST_PERSON_PRESETS: aria or hololens2
     first_person_pitch_deg: float = FIRST_PERSON_PITCH_DEG  # egocentric axis below the head's gaze direction
+    # egocentric lens: pinhole, or fisheye (equidistant, r = f theta, its image circle spanning the image width)
+    first_person_lens: str = "pinhole"
+    # egocentric horizontal field of view in degrees (a fisheye's: across its image circle); unset: the
+    # preset's for a pinhole (aria 110, hololens2 66), 150 for a fisheye
+    first_person_fov_deg: Optional[float] = None
     # studio look: the third-person viewpoint's generator is seeded by the sequence seed + this (the
     # varied look draws its viewpoint from the appearance seed)
     third_person_seed_offset: int = THIRD_PERSON_SEED_OFFSET
 
     def __post_init__(self):
-        from scenes.cameras import FIRST_PERSON_PRESETS
+        from scenes.cameras import FIRST_PERSON_PRESETS, LENSES
 
         bad = [c for c in self.names if c not in CAMERAS]
         if bad or not self.names:
@@ -99,6 +104,14 @@ class CameraConfig:
         if self.first_person_preset not in FIRST_PERSON_PRESETS:
             raise ValueError(f"cameras first_person_preset {self.first_person_preset!r}: expected one of "
                              f"{', '.join(sorted(FIRST_PERSON_PRESETS))}")
+        if self.first_person_lens not in LENSES:
+            raise ValueError(f"cameras first_person_lens {self.first_person_lens!r}: expected one of {', '.join(LENSES)}")
+        fov = self.first_person_fov_deg
+        if fov is not None:
+            hi = 180.0 if self.first_person_lens == "fisheye" else 170.0
+            if not 1.0 <= float(fov) < hi:
+                raise ValueError(f"cameras first_person_fov_deg {fov}: expected [1, {hi:g}) for a "
+                                 f"{self.first_person_lens} lens")
 
 
 @dataclass

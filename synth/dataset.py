@@ -19,8 +19,10 @@ class GraspDataset:
 
     rgb (H, W, 3) uint8 (sRGB PNG), rgb_linear (H, W, 3) float32 (EXR), depth (H, W) float32
     (planar, 0 = no hit), normal (H, W, 3) float32 world, segmentation (H, W) int32
-    (SEGMENT_IDS), contact_object / contact_body (H, W) float32, K (3, 3), world_to_cam
-    (4, 4) OpenCV, keypoints_2d (N, 2) pixels, keypoints_3d (N, 3) world, visibility (N,)
+    (SEGMENT_IDS), contact_object / contact_body (H, W) float32, K (3, 3), lens (dict: the
+    camera's lens record, {"model": "pinhole"} or an equidistant fisheye's, render.camera.Lens;
+    render.camera.project / unproject take Lens.from_json(lens)), world_to_cam (4, 4) OpenCV,
+    keypoints_2d (N, 2) pixels, keypoints_3d (N, 3) world, visibility (N,)
     bool (all keypoint tracks concatenated in sorted track order; names in keypoint_names),
     object_pose (4, 4) (identity if the sequence has no rigid object), plus
     sequence (str), camera (str), frame (int).
@@ -106,6 +108,7 @@ class GraspDataset:
             "contact_object": ex["contact_object"],
             "contact_body": ex["contact_body"],
             "K": np.asarray(c["K"], np.float64),
+            "lens": dict(c.get("lens") or {"model": "pinhole"}),  # annotations written before lenses: pinhole
             "world_to_cam": np.asarray(c["world_to_cam"][j], np.float64),
             "keypoints_2d": np.concatenate(kp2) if kp2 else np.zeros((0, 2), np.float32),
             "keypoints_3d": np.concatenate(kp3) if kp3 else np.zeros((0, 3), np.float32),
@@ -123,7 +126,7 @@ class GraspDataset:
 FIXED_FIELDS = ("rgb", "depth", "normal", "segmentation", "contact_object", "contact_body", "K", "world_to_cam",
                 "object_pose", "frame")
 # ... and those it keeps as lists (keypoint counts differ between keypoint sets; names and ids)
-LIST_FIELDS = ("keypoints_2d", "keypoints_3d", "visibility", "keypoint_names", "sequence", "camera")
+LIST_FIELDS = ("keypoints_2d", "keypoints_3d", "visibility", "keypoint_names", "sequence", "camera", "lens")
 
 
 class TorchGraspDataset(Dataset):
@@ -137,6 +140,8 @@ class TorchGraspDataset(Dataset):
         contact_object (H, W)    float32  contact probability of the object surface seen at each pixel
         contact_body   (H, W)    float32  contact probability of the body surface seen at each pixel
         K              (3, 3)    float32  intrinsics, pixels
+        lens           dict               lens model record: {"model": "pinhole"} or a fisheye's
+                                          (render.camera.Lens.from_json)
         world_to_cam   (4, 4)    float32  extrinsics, OpenCV convention (x right, y down, z forward)
         object_pose    (4, 4)    float32  object canonical frame -> world
         keypoints_2d   (N, 2)    float32  pixels (u right, v down)
@@ -174,6 +179,7 @@ class TorchGraspDataset(Dataset):
             "contact_object": f32(d["contact_object"]),
             "contact_body": f32(d["contact_body"]),
             "K": f32(d["K"]),
+            "lens": d["lens"],
             "world_to_cam": f32(d["world_to_cam"]),
             "object_pose": f32(d["object_pose"]),
             "keypoints_2d": f32(d["keypoints_2d"]),

@@ -224,6 +224,7 @@ def compute_sequences(cfg: GenerateConfig, group: int, objs: list, indices: Opti
                 "bone_labels": list(bm.bone_labels), "bone_parents": list(bm.bone_parents),
                 "marker_names": list(pipe.grasp_markers.names), "resolution": list(cfg.render.resolution),
                 "first_person_preset": cams.first_person_preset, "first_person_pitch_deg": cams.first_person_pitch_deg,
+                "first_person_lens": cams.first_person_lens, "first_person_fov_deg": cams.first_person_fov_deg,
                 "third_person_seed_offset": cams.third_person_seed_offset,
                 "ground_size_m": cfg.appearance.ground_size_m,
             }

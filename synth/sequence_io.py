@@ -145,19 +145,21 @@ def read_meta(seq_dir: Path) -> dict:
 
 
 def load_scene(seq_dir: Path, resolution: Optional[tuple[int, int]] = None, cameras=("first", "third"),
-               skeleton: bool = True, appearance: Optional[str] = None, settings: Optional[dict] = None):
+               skeleton: bool = True, appearance: Optional[str] = None, settings: Optional[dict] = None,
+               mount: Optional[dict] = None):
     """The AnimatedScene of a written sequence (for USD export and rendering).
 
     appearance: "studio" or "varied" (scenes.appearance); None: the style the sequence was last
     rendered with (its appearance.json), else the one its run was generated with (the run's
     config.json), else scenes.appearance.DEFAULT_APPEARANCE. settings: the look's other [appearance]
     keys (scenes.appearance.look_for's keywords); None: the run's config.json's (recorded_settings).
+    mount: meta.json's egocentric camera keys replaced (first_person_lens, first_person_fov_deg, ...).
     Textures go to seq_dir/appearance/."""
     seq_dir = Path(seq_dir)
     from scenes.appearance import recorded_settings, recorded_style
 
     style = appearance or recorded_style(seq_dir)
-    return scene_from_motion(read_motion(seq_dir), read_meta(seq_dir), resolution, cameras, skeleton,
+    return scene_from_motion(read_motion(seq_dir), {**read_meta(seq_dir), **(mount or {})}, resolution, cameras, skeleton,
                              appearance=style, texture_dir=seq_dir / "appearance",
                              settings=recorded_settings(seq_dir) if settings is None else settings)
 
@@ -188,9 +190,12 @@ def scene_from_motion(m: dict, meta: dict, resolution: Optional[tuple[int, int]]
     labels = meta.get("bone_labels")
     if "first" in cameras and labels:
         pos, fwd, up = anny_head_frames(m["bone_poses"], labels)
+        fov = meta.get("first_person_fov_deg")
         cams.append(first_person_camera(pos, fwd, up, preset=meta.get("first_person_preset", FIRST_PERSON_PRESET),
                                         width=W, height=H, name="first",
-                                        pitch_deg=float(meta.get("first_person_pitch_deg", FIRST_PERSON_PITCH_DEG))))
+                                        pitch_deg=float(meta.get("first_person_pitch_deg", FIRST_PERSON_PITCH_DEG)),
+                                        lens=meta.get("first_person_lens") or "pinhole",
+                                        fov_x_deg=None if fov is None else float(fov)))
     from scenes.appearance import apply_appearance, camera_options, camera_rng, look_for
 
     look = look_for(meta, appearance, **(settings or {}))  # the style's random choices, drawn from the sequence's seed

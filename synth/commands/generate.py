@@ -38,6 +38,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--render", dest="render", action="store_true", default=None, help="render with Mitsuba (default)")
     p.add_argument("--no-render", dest="render", action="store_false")
     p.add_argument("--cameras", help=f"comma list of first,third (default {','.join(d.cameras.names)})")
+    p.add_argument("--first-person-lens", dest="first_person_lens", choices=["pinhole", "fisheye"],
+                   help=f"the egocentric camera's lens (default {d.cameras.first_person_lens}): pinhole, or fisheye "
+                        f"(equidistant, r = f theta, 150 deg across its image circle; docs/appearance.md)")
+    p.add_argument("--first-person-fov", dest="first_person_fov_deg", type=float, metavar="DEG",
+                   help="the egocentric camera's horizontal field of view (a fisheye's: across its image circle; "
+                        "default: the preset's for a pinhole, 150 for a fisheye)")
     p.add_argument("--resolution", help="WxH (default %dx%d)" % d.render.resolution)
     p.add_argument("--spp", type=int, help=f"samples per pixel (default {d.render.spp})")
     p.add_argument("--denoise", dest="denoise", action="store_true", default=None,
@@ -71,6 +77,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 # flags that set a key inside a section: dest -> (section, ..., key)
 SECTION_FLAGS = {"render": ("render", "enabled"), "resolution": ("render", "resolution"), "spp": ("render", "spp"),
                  "denoise": ("render", "denoise"), "cameras": ("cameras", "names"),
+                 "first_person_lens": ("cameras", "first_person_lens"),
+                 "first_person_fov_deg": ("cameras", "first_person_fov_deg"),
                  "appearance": ("appearance", "style"), "lift": ("pipeline", "lift", "seconds")}
 NOT_CONFIG = {"config", "preset", "quality", "print_config", "command", "_command"}
 

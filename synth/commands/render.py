@@ -29,6 +29,12 @@ def add_arguments(p) -> None:
                         "clothing, materials and third-person cameras, for training data) or studio (the neutral "
                         "grey scene, for user studies); default: the style the sequence was last rendered with "
                         "(its appearance.json), else the one its run was generated with, else varied")
+    p.add_argument("--first-person-lens", dest="first_person_lens", choices=["pinhole", "fisheye"], default=None,
+                   help="the egocentric camera's lens: pinhole or fisheye (equidistant, docs/appearance.md); "
+                        "default: the one the sequence was generated with (meta.json)")
+    p.add_argument("--first-person-fov", dest="first_person_fov_deg", type=float, default=None, metavar="DEG",
+                   help="the egocentric camera's horizontal field of view (a fisheye's: across its image circle); "
+                        "default: meta.json's, else the preset's (pinhole) or 150 (fisheye)")
     p.add_argument("--seed", type=int, default=0, help="base seed; frame t uses seed + t")
     p.add_argument("--variant", default=None, help="force a Mitsuba variant (default: llvm_ad_rgb, else scalar_rgb)")
     p.add_argument("--skip-existing", action="store_true", help="skip sequences that already have annotations.json")
@@ -47,12 +53,17 @@ def run(args) -> int:
         print(f"synth render: {exc}", file=sys.stderr)
         return 2
     cams = [c for c in args.cameras.split(",") if c] or None
+    mount = {k: getattr(args, k) for k in ("first_person_lens", "first_person_fov_deg")
+             if getattr(args, k, None) is not None}
+    if mount.get("first_person_lens") and "first_person_fov_deg" not in mount:
+        mount["first_person_fov_deg"] = None  # the new lens's default, not the sequence's other lens's
     for seq in seqs:
         if args.skip_existing and (seq / "annotations.json").is_file():
             print(f"{seq.name}: already rendered, skipped")
             continue
         try:
-            scene = load_scene(seq, resolution=res, cameras=cams, appearance=args.appearance)
+            scene = load_scene(seq, resolution=res, cameras=cams, appearance=args.appearance,
+                               **({"mount": mount} if mount else {}))
             have = {c.name for c in scene.cameras}
             use = [c for c in cams if c in have] if cams else None
             if cams and not use:
