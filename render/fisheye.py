@@ -38,6 +38,13 @@ def register() -> None:
             self.max_angle_deg = float(props.get("max_angle_deg"))
             self.far_clip = float(props.get("far_clip", 1e4))
             self.m_needs_sample_3 = False
+            self._opaque_to_world()
+
+        def _opaque_to_world(self):
+            # an opaque copy of to_world: a literal would be baked into the rendering kernel, and every
+            # new camera pose would compile a new kernel (seconds per frame)
+            self._to_world = type(self.m_to_world)(self.m_to_world)
+            dr.make_opaque(self._to_world)
 
         def _direction(self, u, v):
             """OpenCV camera-frame direction of film position (u, v) (pixels) and whether it is imaged."""
@@ -60,7 +67,7 @@ def register() -> None:
         def sample_ray(self, time, sample1, sample2, sample3, active=True):
             u, v = self._film_pixels(sample2)
             d, valid = self._direction(u, v)
-            ray = mi.Ray3f(self.m_to_world @ mi.Point3f(0.0, 0.0, 0.0), dr.normalize(self.m_to_world @ d),
+            ray = mi.Ray3f(self._to_world @ mi.Point3f(0.0, 0.0, 0.0), dr.normalize(self._to_world @ d),
                            dr.select(valid, self.far_clip, 1e-7), time, [])
             return ray, dr.select(valid, mi.Spectrum(1.0), mi.Spectrum(0.0))
 
@@ -69,13 +76,13 @@ def register() -> None:
             d, valid = self._direction(u, v)
             dx, _ = self._direction(u + 1.0, v)
             dy, _ = self._direction(u, v + 1.0)
-            o = self.m_to_world @ mi.Point3f(0.0, 0.0, 0.0)
-            ray = mi.RayDifferential3f(mi.Ray3f(o, dr.normalize(self.m_to_world @ d),
+            o = self._to_world @ mi.Point3f(0.0, 0.0, 0.0)
+            ray = mi.RayDifferential3f(mi.Ray3f(o, dr.normalize(self._to_world @ d),
                                                 dr.select(valid, self.far_clip, 1e-7), time, []))
             ray.o_x = o
             ray.o_y = o
-            ray.d_x = dr.normalize(self.m_to_world @ dx)
-            ray.d_y = dr.normalize(self.m_to_world @ dy)
+            ray.d_x = dr.normalize(self._to_world @ dx)
+            ray.d_y = dr.normalize(self._to_world @ dy)
             ray.has_differentials = True
             return ray, dr.select(valid, mi.Spectrum(1.0), mi.Spectrum(0.0))
 
@@ -83,7 +90,7 @@ def register() -> None:
             callback.put("to_world", self.m_to_world, mi.ParamFlags.NonDifferentiable)
 
         def parameters_changed(self, keys=[]):
-            pass
+            self._opaque_to_world()
 
         def to_string(self):
             return (f"FisheyeSensor[equidistant, fx={self.fx:.3f}, fy={self.fy:.3f}, cx={self.cx:.3f}, "

@@ -200,6 +200,31 @@ def test_fisheye_sensor_rays_are_the_label_rays():
     np.testing.assert_allclose(np.array(ray.d).T[cos > 0], d2[cos > 0], atol=2e-6)
 
 
+def test_fisheye_sensor_reuses_its_kernel_across_poses():
+    """A new camera pose must not compile a new rendering kernel (a literal to_world did: ~1 s a frame)."""
+    import drjit as dr
+
+    from render.mitsuba_renderer import Renderer
+
+    E = look_at((0.6, -0.5, 0.9), (0.0, 0.1, 0.1))
+    scene = _plane_scene(E)
+    scene.cameras[0].world_to_cam = np.stack([E, look_at((0.5, -0.6, 1.0), (0.0, 0.1, 0.1))])
+    scene.num_frames = 2
+    r = Renderer(scene, resolution=(40, 30), spp=4)
+    if r.scalar:
+        pytest.skip("no JIT kernels in the scalar variant")
+    r.rgb("fe")
+    dr.kernel_history()  # clears it
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    try:
+        r.set_frame(1)
+        r.rgb("fe")
+        jit = [k for k in dr.kernel_history() if k["type"] == dr.KernelType.JIT]
+    finally:
+        dr.set_flag(dr.JitFlag.KernelHistory, False)
+    assert jit and all(k["cache_hit"] for k in jit), jit
+
+
 def test_fisheye_rgb_silhouette_follows_the_segmentation():
     """The box (black) against the bright environment and ground: RGB pixels mostly covered by the box
     are the segmentation's box pixels, up to the pixels on the mask's edge."""
