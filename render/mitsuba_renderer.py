@@ -405,22 +405,30 @@ class Renderer:
         """(H, W, 3) float32 linear RGB of the current frame, denoised when self.denoise;
         seed (default self.seed + frame) picks the sample pattern."""
         if self.denoise:
-            aov = self.rgb_aovs(camera, spp, seed)
-            t0 = time.perf_counter()
-            try:
-                out = self._denoiser(aov["color"], aov["albedo"], aov["normal"])
-            except Exception as exc:  # a broken OIDN: plain frames from here on
-                from render.denoise import disable
-
-                disable(f"OIDN failed: {type(exc).__name__}: {exc}")
-                self._denoiser = None
-                return aov["color"]
-            finally:
-                self.denoise_s += time.perf_counter() - t0
-            return np.asarray(out, dtype=np.float32)
+            return self.denoised(self.rgb_aovs(camera, spp, seed))
         self._prepare(camera)
         img = self.mi.render(self.mi_scene, sensor=self._sensors[camera], spp=spp or self.spp, seed=self._seed(seed))
         return np.array(img, dtype=np.float32)[..., :3]
+
+    def denoised(self, aov: dict[str, np.ndarray]) -> np.ndarray:
+        """The denoiser over rgb_aovs()' output: (H, W, 3) float32; its raw colour when there is no
+        denoiser (any more). Touches no Mitsuba state, so another thread may run it while this one
+        renders the next frame (render.sequence does)."""
+        dn = self._denoiser
+        if dn is None:
+            return aov["color"]
+        t0 = time.perf_counter()
+        try:
+            out = dn(aov["color"], aov["albedo"], aov["normal"])
+        except Exception as exc:  # a broken OIDN: plain frames from here on
+            from render.denoise import disable
+
+            disable(f"OIDN failed: {type(exc).__name__}: {exc}")
+            self._denoiser = None
+            return aov["color"]
+        finally:
+            self.denoise_s += time.perf_counter() - t0
+        return np.asarray(out, dtype=np.float32)
 
     def rgb_aovs(self, camera: str, spp: Optional[int] = None, seed: Optional[int] = None) -> dict[str, np.ndarray]:
         """The raw (noisy) colour and the denoiser's guides: color (H, W, 3) linear RGB (the path

@@ -34,6 +34,7 @@ FORMAT = "saga-synth-render/1"
 # Occlusion tolerance (m) per keypoint track: surface markers 2 cm; joints sit inside the body,
 # up to ~15 cm under the skin, so a smaller tolerance would call every joint occluded.
 DEFAULT_KEYPOINT_TOLERANCE = {"joints": 0.15, "*": 0.02}
+MAX_PENDING = 2  # rendered images waiting for the writer thread (denoise, EXR, PNG)
 
 
 def to_srgb8(rgb: np.ndarray) -> np.ndarray:
@@ -73,7 +74,7 @@ def render_sequence(scene: AnimatedScene, out_dir, cameras: Optional[Sequence[st
     default (points inside the body, e.g. joints, need a larger one than surface markers);
     None: DEFAULT_KEYPOINT_TOLERANCE.
     """
-    t_start = time.perf_counter()
+    t_start, c_start = time.perf_counter(), time.process_time()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     from render.exposure import prepare  # appearance styles: the exposure probe, then out/appearance.json
@@ -90,7 +91,7 @@ def render_sequence(scene: AnimatedScene, out_dir, cameras: Optional[Sequence[st
 
         coco_writer = CocoWriter(scene, r.tracks, r.width, r.height, object_name=scene.metadata.get("object"))
     timings = {"build_s": time.perf_counter() - t_start, "update_s": 0.0, "rgb_s": 0.0, "labels_s": 0.0,
-               "write_s": 0.0, "coco_s": 0.0}
+               "write_s": 0.0, "coco_s": 0.0, "wait_s": 0.0}
     W, H = r.width, r.height
     kp_ann = {name: {"names": list(names), "world": np.asarray(pos, np.float32)[frame_ids].round(5).tolist(),
                      "cameras": {c: {"uv": [], "depth": [], "visible": []} for c in cams}}
@@ -98,47 +99,75 @@ def render_sequence(scene: AnimatedScene, out_dir, cameras: Optional[Sequence[st
     pix_counts = {c: {"object": [], "body": []} for c in cams}
     body_ids = [SEGMENT_IDS[s] for s in ("body", "left_hand", "right_hand")]
 
+    # The writer thread denoises each image and writes its EXR and PNG while this thread renders the
+    # next one (OIDN, zlib and numpy release the GIL); at most MAX_PENDING images wait for it.
+    from concurrent.futures import ThreadPoolExecutor
+
+    writer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="render-writer")
+    pending: list = []
+    wtime = {"write_s": 0.0}
+
+    def finish(t: int, c: str, img, lab: dict) -> None:  # in the writer thread
+        rgb = r.denoised(img) if isinstance(img, dict) else img
+        t0 = time.perf_counter()
+        write_frame_exr(out / "frames" / c / f"{t:04d}.exr", rgb, lab)
+        png = out / "rgb" / c / f"{t:04d}.png"
+        png.parent.mkdir(parents=True, exist_ok=True)
+        from PIL import Image
+        # zlib level 4: a third of the default level 6's time at 640x480, files ~7% larger
+        Image.fromarray(to_srgb8(rgb)).save(png, compress_level=4)
+        wtime["write_s"] += time.perf_counter() - t0
+
     it = frame_ids
     if progress:
         from tqdm import tqdm
         it = tqdm(frame_ids, desc=f"render {out.name}", unit="frame")
-    for t in it:
-        t0 = time.perf_counter()
-        r.set_frame(t)
-        timings["update_s"] += time.perf_counter() - t0
-        for c in order:
+    t_loop = time.perf_counter()
+    try:
+        for t in it:
             t0 = time.perf_counter()
-            rgb = r.rgb(c)
-            t1 = time.perf_counter()
-            lab = r.labels(c)
-            t2 = time.perf_counter()
-            write_frame_exr(out / "frames" / c / f"{t:04d}.exr", rgb, lab)
-            png = out / "rgb" / c / f"{t:04d}.png"
-            png.parent.mkdir(parents=True, exist_ok=True)
-            from PIL import Image
-            # zlib level 4: a third of the default level 6's time at 640x480, files ~7% larger
-            Image.fromarray(to_srgb8(rgb)).save(png, compress_level=4)
-            timings["rgb_s"] += t1 - t0
-            timings["labels_s"] += t2 - t1
-            timings["write_s"] += time.perf_counter() - t2
-            cam = scene.camera(c)
-            K, lens = r.K[c], r.lens[c]
-            for name, (pos, _) in scene.keypoints.items():
-                P = np.asarray(pos[t], np.float64)
-                M = cam.world_to_cam[t]
-                uv, z = project(K, lens, P @ M[:3, :3].T + M[:3, 3])  # the camera's lens model
-                tol = _tolerance(keypoint_tolerance, name)
-                vis = keypoint_visibility(uv, z, lab["depth"], tol, in_view(uv, z, K, lens, W, H))
-                a = kp_ann[name]["cameras"][c]
-                a["uv"].append(uv.round(3).tolist())
-                a["depth"].append(z.round(5).tolist())
-                a["visible"].append(vis.tolist())
-            pix_counts[c]["object"].append(int((lab["contact_object"] > 0.5).sum()))
-            pix_counts[c]["body"].append(int((lab["contact_body"] > 0.5).sum()))
-            if coco_writer is not None:
-                t3 = time.perf_counter()
-                coco_writer.add(c, t, K, cam.world_to_cam[t], lab, lens=lens)
-                timings["coco_s"] += time.perf_counter() - t3
+            r.set_frame(t)
+            timings["update_s"] += time.perf_counter() - t0
+            for c in order:
+                t0 = time.perf_counter()
+                img = r.rgb_aovs(c) if r.denoise else r.rgb(c)  # denoised in the writer thread
+                t1 = time.perf_counter()
+                lab = r.labels(c)
+                t2 = time.perf_counter()
+                while len(pending) >= MAX_PENDING:
+                    pending.pop(0).result()
+                pending.append(writer.submit(finish, t, c, img, lab))
+                timings["rgb_s"] += t1 - t0
+                timings["labels_s"] += t2 - t1
+                timings["wait_s"] += time.perf_counter() - t2
+                cam = scene.camera(c)
+                K, lens = r.K[c], r.lens[c]
+                for name, (pos, _) in scene.keypoints.items():
+                    P = np.asarray(pos[t], np.float64)
+                    M = cam.world_to_cam[t]
+                    uv, z = project(K, lens, P @ M[:3, :3].T + M[:3, 3])  # the camera's lens model
+                    tol = _tolerance(keypoint_tolerance, name)
+                    vis = keypoint_visibility(uv, z, lab["depth"], tol, in_view(uv, z, K, lens, W, H))
+                    a = kp_ann[name]["cameras"][c]
+                    a["uv"].append(uv.round(3).tolist())
+                    a["depth"].append(z.round(5).tolist())
+                    a["visible"].append(vis.tolist())
+                pix_counts[c]["object"].append(int((lab["contact_object"] > 0.5).sum()))
+                pix_counts[c]["body"].append(int((lab["contact_body"] > 0.5).sum()))
+                if coco_writer is not None:
+                    t3 = time.perf_counter()
+                    coco_writer.add(c, t, K, cam.world_to_cam[t], lab, lens=lens)
+                    timings["coco_s"] += time.perf_counter() - t3
+        t0 = time.perf_counter()
+        for f in pending:
+            f.result()
+        timings["wait_s"] += time.perf_counter() - t0
+    finally:
+        for f in pending:
+            f.cancel()
+        writer.shutdown(wait=True)
+    timings["write_s"] += wtime["write_s"]
+    loop_s = time.perf_counter() - t_loop
     t0 = time.perf_counter()
     ann = {
         "format": FORMAT,
@@ -163,20 +192,20 @@ def render_sequence(scene: AnimatedScene, out_dir, cameras: Optional[Sequence[st
         t0 = time.perf_counter()
         (out / "annotations_coco.json").write_text(json.dumps(coco_writer.to_json()))
         timings["coco_s"] += time.perf_counter() - t0
-    # rgb_s: path tracing only; the AOV pass and the denoiser on their own
+    # rgb_s: path tracing only; the AOV pass and the denoiser (in the writer thread) on their own
     timings["aov_s"], timings["denoise_s"] = r.aov_s, r.denoise_s
-    timings["rgb_s"] -= r.aov_s + r.denoise_s
+    timings["rgb_s"] -= r.aov_s
     if contact_view:
         from render.contact_view import render_contact_view
         t0 = time.perf_counter()
         if render_contact_view(scene, out / "contact", variant=variant):
             timings["contact_view_s"] = time.perf_counter() - t0
     timings["total_s"] = time.perf_counter() - t_start
+    timings["cpu_s"] = time.process_time() - c_start  # all threads of the process
     timings["frames"] = len(frame_ids)
     timings["cameras"] = len(cams)
-    timings["per_frame_per_camera_s"] = (timings["rgb_s"] + timings["aov_s"] + timings["denoise_s"]
-                                         + timings["labels_s"] + timings["write_s"] + timings["update_s"]
-                                         + timings["coco_s"]) / max(1, len(frame_ids) * len(cams))
+    # the frame loop's wall time per image (its stages overlap: the writer thread denoises and writes)
+    timings["per_frame_per_camera_s"] = loop_s / max(1, len(frame_ids) * len(cams))
     return timings
 
 
