@@ -384,3 +384,27 @@ def test_usd_records_the_lens(tmp_path):
     assert fe.GetAttribute("saga:lensMaxAngleDeg").Get() == pytest.approx(75.0)
     np.testing.assert_allclose(np.asarray(fe.GetAttribute("saga:K").Get()), scene.camera("first").K)
     assert stage.GetPrimAtPath("/World/Cameras/third").GetAttribute("saga:lens").Get() == "pinhole"
+
+
+def test_synth_render_lens_flags_reach_load_scene(monkeypatch, tmp_path):
+    import argparse
+
+    import synth.sequence_io
+    from synth.commands import render
+
+    seen = []
+
+    def fake(seq_dir, **kw):
+        seen.append(kw)
+        raise ValueError("stop here")
+
+    monkeypatch.setattr(synth.sequence_io, "load_scene", fake)
+    (tmp_path / "motion.npz").write_bytes(b"")
+    p = argparse.ArgumentParser()
+    render.add_arguments(p)
+    assert render.run(p.parse_args([str(tmp_path), "--first-person-lens", "fisheye"])) == 1
+    assert seen[-1]["mount"] == {"first_person_lens": "fisheye", "first_person_fov_deg": None}
+    assert render.run(p.parse_args([str(tmp_path), "--first-person-lens", "fisheye", "--first-person-fov", "140"])) == 1
+    assert seen[-1]["mount"] == {"first_person_lens": "fisheye", "first_person_fov_deg": 140.0}
+    assert render.run(p.parse_args([str(tmp_path)])) == 1
+    assert "mount" not in seen[-1]  # the sequence's recorded lens
