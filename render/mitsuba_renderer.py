@@ -36,6 +36,10 @@ from scenes.scene import SEGMENT_IDS, AnimatedScene, Camera, Light, Material, Me
 log = logging.getLogger(__name__)
 
 PREFERRED_VARIANT = "llvm_ad_rgb"
+# Russian roulette from the third path vertex on (Mitsuba's default 5 never acts at max_depth 4): unbiased,
+# 14% less path tracing in a closed room (varied look) at the same PSNR / SSIM after the denoiser
+# (docs/benchmarks/render.md)
+RR_DEPTH = 3
 FALLBACK_VARIANT = "scalar_rgb"
 _VARIANT: Optional[str] = None
 
@@ -200,7 +204,7 @@ class Renderer:
         if add_ground and not any(m.segment == "ground" for m in meshes):
             meshes.append(ground_track(self._scene_center()[:2]))
         self.tracks: list[_Track] = []
-        d: dict = {"type": "scene", "integrator": {"type": "path", "max_depth": int(max_depth)}}
+        d: dict = {"type": "scene", "integrator": {"type": "path", "max_depth": int(max_depth), "rr_depth": RR_DEPTH}}
         for i, m in enumerate(meshes):
             key = f"mesh{i}_{_safe(m.name)}"
             d[key] = self._make_mesh(key, m)
