@@ -35,6 +35,7 @@ FORMAT = "saga-synth-render/1"
 # up to ~15 cm under the skin, so a smaller tolerance would call every joint occluded.
 DEFAULT_KEYPOINT_TOLERANCE = {"joints": 0.15, "*": 0.02}
 MAX_PENDING = 2  # rendered images waiting for the writer thread (denoise, EXR, PNG)
+PNG_LEVEL = 2  # zlib level of the PNG frames
 
 
 def to_srgb8(rgb: np.ndarray) -> np.ndarray:
@@ -114,8 +115,9 @@ def render_sequence(scene: AnimatedScene, out_dir, cameras: Optional[Sequence[st
         png = out / "rgb" / c / f"{t:04d}.png"
         png.parent.mkdir(parents=True, exist_ok=True)
         from PIL import Image
-        # zlib level 4: a third of the default level 6's time at 640x480, files ~7% larger
-        Image.fromarray(to_srgb8(rgb)).save(png, compress_level=4)
+        # zlib level 2: a quarter of the default level 6's CPU time at 640x480 (0.028 vs 0.114 s; level 4
+        # 0.045 s), files ~12% larger (docs/benchmarks/render.md)
+        Image.fromarray(to_srgb8(rgb)).save(png, compress_level=PNG_LEVEL)
         wtime["write_s"] += time.perf_counter() - t0
 
     it = frame_ids
