@@ -7,7 +7,10 @@ For each object: its `synth eval grasp` placement (seed --seed), n grasps of the
 (saga.grasp.synthesize, default steps) in one batch, the contact / interpenetration metrics of
 `synth eval grasp` and the physics tests of docs/physics.md at --friction. Prints one row per object
 (grasp types, contact, volume, depth, accepted, static / squeeze / lift held, seconds per grasp) and
-the totals, over all grasps and over those a pipeline keeps (valid and accepted). --save DIR writes each object's bodies (params.npz) for close-up renders.
+the totals, over all grasps and over those a pipeline keeps (valid and accepted), then the squeeze
+hold rate of the grasps whose force-closure margin (saga.grasp.synthesize.grasp_closure_margin) is
+under / at least 0.15; the json holds each grasp's margin. --set FIELD=VALUE overrides SynthConfig
+fields. --save DIR writes each object's bodies (params.npz) for close-up renders.
 """
 from __future__ import annotations
 
@@ -33,13 +36,15 @@ def main(argv=None) -> int:
     ap.add_argument("--friction", type=float, default=1.0)
     ap.add_argument("--json", default=None)
     ap.add_argument("--save", default=None)
+    ap.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE",
+                    help="SynthConfig overrides, e.g. --set close_steps=100 balance_weight=0")
     a = ap.parse_args(argv)
 
     import torch
 
     torch.set_num_threads(1)
     from saga.body.model import default_body
-    from saga.grasp.synthesize import SynthConfig, synthesize_batch
+    from saga.grasp.synthesize import SynthConfig, grasp_closure_margin, synthesize_batch
     from scenes.objects import load_objects
     from synth.eval_grasp.evaluation import body_metrics, grasp_physics, make_scene
 
@@ -47,6 +52,14 @@ def main(argv=None) -> int:
     objs, _ = load_objects(a.objects)
     if a.object:
         objs = [o for o in objs if o.id in a.object]
+    fields = SynthConfig.__dataclass_fields__
+    over = {}
+    for kv in a.set:
+        k, v = kv.split("=", 1)
+        if k not in fields:
+            ap.error(f"--set: SynthConfig has no field {k!r}")
+        t = type(getattr(SynthConfig(), k))
+        over[k] = v.lower() in ("1", "true", "yes") if t is bool else t(v)
     rows = []
     print(f"{'object':24s} {'types':28s} cont  vol   dep  acc  static squeeze lift  s/grasp")
     for obj in objs:
@@ -57,16 +70,18 @@ def main(argv=None) -> int:
         torch.manual_seed(a.seed)
         params, cands, info = synthesize_batch(bm, scene.gobj, np.repeat(scene.pose[None], a.n, 0),
                                                None if box is None else np.repeat(box[None], a.n, 0),
-                                               scene.phenotypes[:a.n], rng, SynthConfig())
+                                               scene.phenotypes[:a.n], rng, SynthConfig(**over))
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         m = body_metrics(bm, params, scene, volume=True)
         valid = info["valid"].cpu().numpy()
+        margin = grasp_closure_margin(bm, params.detach(), info["geom"]).cpu().numpy()
         ph = grasp_physics(bm, params.detach(), scene, a.friction)
         ps = ph["per_sample"]
         kinds = [c.kind if c is not None else "none" for c in cands]
         r = {"object": obj.id, "kinds": kinds, "valid": valid.tolist(),
              "contact": m["contact"], "volume_cm3": m["volume_cm3"], "depth_cm": m["depth_cm"],
              "accepted": [bool(x and v) for x, v in zip(m["accepted"], valid)],
+             "closure_margin": [float(x) for x in margin],
              "static": ps["static"], "squeeze": ps["squeeze"], "lift": ps["lift"], "status": ps["status"],
              "seconds_per_grasp": wall / a.n, "cpu_seconds_per_grasp": cpu / a.n}
         rows.append(r)
@@ -91,6 +106,13 @@ def main(argv=None) -> int:
     print(f"kept (valid and accepted): {tot['kept']} of {len(kept)}",
           " ".join(f"{k}={tot['kept_' + k]:.3f}" for k in ("static", "squeeze", "lift", "volume_cm3", "depth_cm")
                    if tot["kept_" + k] is not None))
+    # the force-closure margin (saga.grasp.closure) against the squeeze test
+    allm = sum((r["closure_margin"] for r in rows), [])
+    allq = sum((r["squeeze"] for r in rows), [])
+    for lo, hi in ((-9, 0.15), (0.15, 9)):
+        q = [x for x, m in zip(allq, allm) if lo <= m < hi]
+        print(f"closure margin {'< 0.15' if lo < 0 else '>= 0.15'}: {len(q)} grasps, squeeze held "
+              f"{np.mean(q) if q else float('nan'):.2f}")
     if a.json:
         Path(a.json).write_text(json.dumps({"args": vars(a), "rows": rows, "all": tot}, indent=1))
     return 0

@@ -36,6 +36,7 @@ import torch
 from saga.body.model import BODY_BONES, BodyModel, BodyParams, HAND_BONES
 from saga.body.priors import clamp_hand, hand_limit_loss
 from saga.body.rotations import matrix_to_rot6d, rot6d_to_matrix
+from saga.grasp import closure as C
 from saga.grasp import losses as L
 from saga.grasp.optimize import Evaluator, body_limit_loss, run_stage, _body_prior
 from saga.grasp.parts import SEGMENTS, grasp_parts
@@ -498,6 +499,22 @@ def contact_push(hand: torch.Tensor, sd: torch.Tensor, seg_masks: torch.Tensor, 
         g, = torch.autograd.grad(geom.query(pts).sum(), pts)
     n = torch.nn.functional.normalize(g, dim=-1)
     return (torch.relu(-vals)[..., None] * n).sum(1)
+
+
+@torch.no_grad()
+def grasp_closure_margin(bm: BodyModel, p: BodyParams, geom: ObjectGeometry, mu: float = 0.5,
+                         reach: float = 0.002) -> torch.Tensor:
+    """(B,) the force-closure margin (saga.grasp.closure.closure_margin, friction mu) of the right
+    hand's contacts: each of its 16 segments (saga.grasp.parts.SEGMENTS) whose vertex nearest the
+    object's surface lies within `reach` (the physics squeeze moves every finger hull 2 mm inwards),
+    with the object's inward normal there. p: (B,) grasps; geom: the object at their placements.
+    Of 48 built-in-object grasps none under 0.15 held the MuJoCo squeeze (0 of 18), 40% of those
+    above did; on five YCB objects it did not separate them (docs/benchmarks/grasp_physics.md)."""
+    parts = grasp_parts(p.right_hand.device)
+    hand = bm(p, vertex_ids=parts.rhand).vertices
+    seg_masks = torch.stack([parts.segment_of == k for k in range(len(SEGMENTS))]).to(hand.device)
+    pts, gaps = C.segment_contacts(hand, geom.query(hand), seg_masks)
+    return C.closure_margin(-C.fd_normals(geom.query, pts), (gaps < reach).float(), mu=mu)
 
 
 # finger chains: joint indices into HAND_BONES["R"] (proximal first) and their segments in SEGMENTS
