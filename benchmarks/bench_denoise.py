@@ -12,7 +12,8 @@ so a change of load hits them alike:
     N spp + OIDN 640x480 (box filter)           AOV pass + denoiser; the raw box-filtered input too
 
 It saves a side-by-side crop (raw 4 spp | denoised 4 spp | reference) and, with --sequence,
-renders the whole 61-frame two-camera sequence with labels at the current defaults.
+renders the whole 61-frame two-camera sequence with labels at the current defaults; --stage-cpu
+times each stage of that per-image work on its own in process CPU seconds.
 
     OMP_NUM_THREADS=1 .venv/bin/synth generate --objects builtin --count 1 --out runs/denoise_src --no-render
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_denoise.py --seq runs/denoise_src/sequences/seq_00000 \\
@@ -124,6 +125,9 @@ def main() -> int:
     p.add_argument("--sequence", default=None, help="render the whole sequence at the defaults into this folder")
     p.add_argument("--sequence-baseline", action="store_true",
                    help="with --sequence, also at the old defaults (into SEQUENCE/old)")
+    p.add_argument("--stage-cpu", default=None,
+                   help="frames (e.g. 10,20,30,40,50) to render one stage at a time at the defaults, reporting each "
+                        "stage's process CPU seconds per image (path tracing, AOV pass, denoiser, labels, EXR, PNG)")
     args = p.parse_args()
     print(f"command: {' '.join(sys.argv)}")
     print(f"date: {time.strftime('%Y-%m-%d %H:%M')}")
@@ -259,6 +263,9 @@ def main() -> int:
         print(f"crop ({c}, frame {args.frame}, rows {y0}-{y0 + ch}, cols {x0}-{x0 + cw}, shown 2x): raw 4 spp | "
               f"{dn_label} | {args.ref_spp} spp reference -> {args.image}")
 
+    if args.stage_cpu:
+        stage_cpu(load(args.seq, hi, args.appearance), cams, [int(f) for f in args.stage_cpu.split(",") if f])
+
     if args.sequence:
         from render.sequence import render_sequence
 
@@ -277,6 +284,53 @@ def main() -> int:
             print("  timings:", json.dumps({k: (round(v, 2) if isinstance(v, float) else v) for k, v in t.items()}))
             print(f"  load after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}", flush=True)
     return 0
+
+
+def stage_cpu(scene, cams: list[str], frames: list[int]) -> None:
+    """Each stage of render.sequence's per-image work run on its own at the defaults (no writer
+    thread), process CPU seconds (all threads) per image: median over frames and cameras."""
+    import tempfile
+
+    from PIL import Image
+
+    from render.exposure import prepare
+    from render.exr import write_frame_exr
+    from render.mitsuba_renderer import Renderer
+    from render.sequence import DEFAULT_RESOLUTION, DEFAULT_SPP, PNG_LEVEL, to_srgb8
+
+    tmp = Path(tempfile.mkdtemp(prefix="stage_cpu_"))
+    prepare(scene, tmp)
+    r = Renderer(scene, resolution=DEFAULT_RESOLUTION, spp=DEFAULT_SPP, cameras=cams, denoise=True)
+    for c in cams:  # JIT kernels compiled outside the timings
+        r.denoised(r.rgb_aovs(c))
+        r.labels(c)
+    cpu = {k: [] for k in ("update", "path", "aov", "denoise", "labels", "exr", "png")}
+    for f in frames:
+        a = time.process_time()
+        r.set_frame(f)
+        cpu["update"].append((time.process_time() - a) / len(cams))
+        for c in cams:
+            r._prepare(c)
+            a = time.process_time()
+            col = np.array(r.mi.render(r.mi_scene, sensor=r._sensors[c], spp=r.spp, seed=r._seed()), np.float32)
+            b = time.process_time()
+            g = np.array(r.mi.render(r.mi_scene, sensor=r._sensors[c], integrator=r._aov_integrator, spp=r.spp,
+                                     seed=r._seed()), np.float32)  # what Renderer.rgb_aovs renders
+            t0 = time.process_time()
+            den = r.denoised({"color": col[..., :3], "albedo": g[..., 0:3], "normal": g[..., 3:6]})
+            t1 = time.process_time()
+            lab = r.labels(c)
+            t2 = time.process_time()
+            write_frame_exr(tmp / f"{c}_{f}.exr", den, lab)
+            t3 = time.process_time()
+            Image.fromarray(to_srgb8(den)).save(tmp / f"{c}_{f}.png", compress_level=PNG_LEVEL)
+            t4 = time.process_time()
+            for k, v in (("path", b - a), ("aov", t0 - b), ("denoise", t1 - t0), ("labels", t2 - t1), ("exr", t3 - t2),
+                         ("png", t4 - t3)):
+                cpu[k].append(v)
+    row = {k: round(float(np.median(v)), 3) for k, v in cpu.items()}
+    row["sum"] = round(sum(row.values()), 3)
+    print(f"stage CPU-s per image (frames {frames}, cameras {cams}, median): {json.dumps(row)}", flush=True)
 
 
 if __name__ == "__main__":

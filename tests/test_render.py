@@ -454,3 +454,29 @@ def test_cli_render_options():
     a = r.parse_args(["some/dir"])
     assert (a.denoise, a.spp, a.resolution) == (DEFAULT_DENOISE, DEFAULT_SPP, "%dx%d" % DEFAULT_RESOLUTION)
     assert r.parse_args(["some/dir", "--no-denoise"]).denoise is False
+
+
+def test_sequence_writer_thread_matches_direct_renders(seq, scene):
+    """The frames the writer thread denoises and writes are what Renderer.rgb gives for that frame and
+    camera (same seed), and every label channel is the exact pass."""
+    out, timings = seq
+    r = Renderer(scene, resolution=(W, H), spp=4, denoise=True)
+    r.set_frame(2)
+    for cam in ("first", "third"):
+        fr = read_frame_exr(out / "frames" / cam / "0002.exr")
+        np.testing.assert_allclose(fr["rgb"], r.rgb(cam), rtol=2e-3, atol=2e-3)  # half-float EXR
+        lab = r.labels(cam)
+        np.testing.assert_array_equal(fr["segmentation"], lab["segmentation"])
+        np.testing.assert_array_equal(fr["depth"], lab["depth"])
+    assert timings["cpu_s"] > 0 and timings["wait_s"] >= 0
+
+
+def test_sequence_writer_errors_reach_the_caller(scene, tmp_path, monkeypatch):
+    import render.sequence as rs
+
+    def boom(*a, **k):
+        raise OSError("disk full (simulated)")
+
+    monkeypatch.setattr(rs, "write_frame_exr", boom)
+    with pytest.raises(OSError, match="simulated"):
+        render_sequence(scene, tmp_path, resolution=(W, H), spp=4, progress=False, contact_view=False, frames=[0, 1])
