@@ -12,6 +12,9 @@
 RGB frames are denoised by default (render.denoise: Intel Open Image Denoise guided by albedo and
 normal AOVs); every label (depth, normals, segmentation, contacts, keypoint visibility, COCO masks)
 comes from the exact one-ray-per-pixel-centre passes, never from the denoised image.
+
+The frame loop runs in two threads: this one renders (scene update, path tracing, AOVs, label
+passes, keypoints, COCO), a writer thread denoises each image and writes its EXR and PNG.
 """
 from __future__ import annotations
 
