@@ -98,7 +98,12 @@ class MotionOptConfig:
     stance_contact: float = 1.0  # weight of the predicted contact probability (p - 0.5) in the plant cost
     stance_switch: float = 2.0  # cost of each support change (suppresses one-frame steps)
     stance_reach: float = 0.25  # m the body may carry a planted foot's fitted position before it must step
-    min_swing: int = 10  # frames a foot stays in the air between lift-off and touch-down in the labels
+    min_swing: int = 10  # frames a foot stays in the air between lift-off and touch-down in the labels.
+    # swing paths (added): between two stances of one foot (labels), its horizontal centroid stays near the
+    # straight segment from where it lifted to where it lands. Without it a swinging foot is bound only by
+    # the markers, the ground and the support, and swung round furniture (43-84 cm off its step line)
+    w_swing: float = 1.0e4  # m^-2: squared sideways distance from that segment beyond swing_tol
+    swing_tol: float = 0.03  # m sideways a swing may stray for free (real steps: up to ~13 cm)
     w_blend: float = 20.0  # pull of the last blend_frames frames towards the grasp pose (rad^2, m^2)
     blend_frames: int = 10
     # hinge on per-frame hand-vertex displacement above max_hand_step; on the spline tracks 100x stronger
@@ -294,6 +299,61 @@ def stance_labels(centroid: torch.Tensor, lowest: torch.Tensor, contact: torch.T
     return planted.to(c.device)
 
 
+def swing_plan(planted: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The swings of the planted-foot labels (T, 2) bool, flattened over their frames -> (t, side,
+    start, end), each (M,): frame, foot (0 left, 1 right) and the indices of the swing's end points
+    in an end-point table laid out as [stance 0 .. stance S-1 (as `stances` numbers them), first
+    frame left, right, last frame left, right]. A swing cut by the first or last frame starts or
+    ends at that (fixed) frame's foot position."""
+    T = planted.shape[0]
+    _, _, side_of = stances(planted)
+    S = len(side_of)
+    order = {0: [], 1: []}  # stance ids of each side in time order
+    for k, sd in enumerate(side_of.tolist()):
+        order[sd].append(k)
+    ts, sides, starts, ends = [], [], [], []
+    for side in range(2):
+        pl = planted[:, side].cpu().numpy().astype(bool)
+        n_before = 0  # stances of this side begun before the current frame
+        t = 0
+        while t < T:
+            if pl[t]:
+                n_before += int(t == 0 or not pl[t - 1])
+                t += 1
+                continue
+            a = t
+            while t < T and not pl[t]:
+                t += 1
+            e0 = order[side][n_before - 1] if a > 0 else S + side
+            e1 = order[side][n_before] if t < T else S + 2 + side
+            ts += range(a, t)
+            sides += [side] * (t - a)
+            starts += [e0] * (t - a)
+            ends += [e1] * (t - a)
+    as_long = lambda v: torch.tensor(v, dtype=torch.long)
+    return as_long(ts), as_long(sides), as_long(starts), as_long(ends)
+
+
+def swing_path_penalty(cen: torch.Tensor, stance_cen: torch.Tensor, plan: tuple, cfg: "MotionOptConfig") -> torch.Tensor:
+    """cen (T, 2, 2) horizontal foot centroids, stance_cen (S, 2) each stance's mean centroid, plan
+    from `swing_plan` -> scalar: a squared hinge (beyond `swing_tol`) on each swing frame's sideways
+    distance from the step line through the swing's end points (any distance when they are under
+    1 cm apart), summed over frames; progress along the line is free. The end points are
+    held fixed: the term shapes the swing, it does not move the stances."""
+    t, side, e0, e1 = plan
+    if t.numel() == 0:
+        return cen.new_zeros(())
+    table = torch.cat([stance_cen, cen[0], cen[-1]]).detach()  # (S + 4, 2)
+    p0, p1 = table[e0], table[e1]
+    seg = p1 - p0
+    L = seg.norm(dim=-1, keepdim=True)
+    u = seg / L.clamp_min(1e-6)
+    q = cen[t, side] - p0
+    off = (q - (q * u).sum(-1, keepdim=True) * u).norm(dim=-1)  # sideways of the step line
+    off = torch.where(L[:, 0] < 0.01, q.norm(dim=-1), off)  # a foot that lands where it lifted: any distance
+    return cfg.w_swing * torch.relu(off - cfg.swing_tol).square().sum()
+
+
 def hand_step_penalty(dh: torch.Tensor, cfg: MotionOptConfig, barrier: bool = True) -> torch.Tensor:
     """(T-1, n, 3) per-frame hand-vertex displacements -> scalar: a soft hinge above
     `max_hand_step` plus a stiff one above `hand_barrier_step`, squared, summed over vertices,
@@ -444,6 +504,10 @@ class GraspMotionOpt:
                     / seg_n[:, None, None]
                 spread = (vf[seg_f] - seg_mean[seg_t]).square().sum(-1)  # (n_planted_frames, n_f)
                 L["plant"] = cfg.w_plant * (spread * seg_wv).sum() / T
+                if swing is not None:
+                    cen = torch.stack([vf[:, :n_left].mean(1), vf[:, n_left:].mean(1)], 1)[..., :2]  # (T, 2, 2)
+                    stance_cen = (seg_mean[..., :2] * on_side[..., None]).sum(1) / on_side.sum(1, keepdim=True)
+                    L["swing"] = swing_path_penalty(cen, stance_cen, swing, cfg) / T
                 # ground: no foot below z = 0, and a planted foot's lowest vertex on it (all sole vertices
                 # at z = 0 cannot be met at once and make the planted foot dither)
                 low = torch.stack([vf[:, :n_left, 2].min(1).values, vf[:, n_left:, 2].min(1).values], 1)  # (T, 2)
@@ -455,7 +519,7 @@ class GraspMotionOpt:
 
         stats: dict[str, list] = {"stage1": [], "stage2": []}
         t0 = time.perf_counter()
-        planted = None
+        planted = swing = None
         barrier_on = False
         for stage, steps, lr in ((1, cfg.steps1, cfg.lr1), (2, cfg.steps2, cfg.lr2)):
             if steps <= 0:
@@ -484,6 +548,8 @@ class GraspMotionOpt:
                     seg_n = torch.bincount(seg_t, minlength=n_seg).float()
                     on_side = (side_of_v[None] == seg_side.to(dev)[:, None]).float()  # (n_seg, n_f)
                     seg_wv = on_side[seg_t] * vert_w[None]  # (n_planted_frames, n_f): a vertex counts in its side's
+                    if cfg.w_swing > 0:
+                        swing = tuple(x.to(dev) for x in swing_plan(planted))
             opt = torch.optim.Adam(list(free.values()), lr=lr)
             for it in range(steps):
                 if stage == 1 and it in (int(0.6 * steps), int(0.8 * steps)):

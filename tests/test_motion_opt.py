@@ -311,3 +311,49 @@ def test_support_dp_with_min_swing_1_is_the_unconstrained_program():
                 best, arg = cost, pl
         got = _support_dp(k, xy, 2.0, 0.25, 1)
         assert np.isclose((k * got).sum() + 2.0 * np.abs(np.diff(got.astype(int), axis=0)).any(1).sum(), best)
+
+
+def test_swing_plan_runs_from_stance_to_stance():
+    from saga.motion_opt import swing_plan
+
+    T = 20
+    planted = torch.ones(T, 2, dtype=torch.bool)
+    planted[5:12, 0] = False  # a left swing between the left stances 0 and 1
+    planted[15:, 1] = False  # a right swing cut by the last (fixed) frame
+    t, side, e0, e1 = swing_plan(planted)
+    assert t.tolist() == [5, 6, 7, 8, 9, 10, 11, 15, 16, 17, 18, 19]
+    assert side.tolist() == [0] * 7 + [1] * 5
+    # stances: left 0, left 1, right 2; then first frame left/right (3, 4), last frame left/right (5, 6)
+    assert e0.tolist() == [0] * 7 + [2] * 5 and e1.tolist() == [1] * 7 + [6] * 5
+
+
+def test_swing_path_penalty_pulls_a_sideways_swing_onto_its_step_line():
+    from saga.motion_opt import swing_path_penalty, swing_plan
+
+    T = 20
+    planted = torch.ones(T, 2, dtype=torch.bool)
+    planted[5:12, 0] = False
+    plan = swing_plan(planted)
+    cfg = MotionOptConfig(w_swing=1e4)
+    stance_cen = torch.tensor([[0.0, 0.0], [0.5, 0.0], [0.2, 0.3]])  # left lifts at x=0, lands at x=0.5
+    cen = torch.zeros(T, 2, 2)
+    cen[:, 1] = torch.tensor([0.2, 0.3])
+    cen[12:, 0, 0] = 0.5
+    cen[5:12, 0, 0] = torch.linspace(0.05, 0.45, 7)  # on the line, at any pace: free
+    assert float(swing_path_penalty(cen, stance_cen, plan, cfg)) == 0.0
+    off = cen.clone()
+    off[5:12, 0, 1] = 0.02  # 2 cm sideways: inside the tolerance
+    assert float(swing_path_penalty(off, stance_cen, plan, cfg)) == 0.0
+    off[5:12, 0, 1] = 0.2  # 20 cm sideways (a foot swung round a table leg)
+    off.requires_grad_(True)
+    e = swing_path_penalty(off, stance_cen, plan, cfg)
+    e.backward()
+    assert abs(float(e) - 1e4 * 7 * 0.17 ** 2) < 1e-2
+    assert torch.all(off.grad[5:12, 0, 1] > 0)  # descent moves it back towards y = 0
+    assert torch.all(off.grad[5:12, 0, 0] == 0)  # progress along the line is free
+    assert torch.all(off.grad[:5] == 0) and torch.all(off.grad[12:] == 0)  # stances are not pulled
+    still = cen.clone()
+    stance_cen2 = stance_cen.clone()
+    stance_cen2[1] = stance_cen2[0]  # a foot that lands where it lifted: any distance counts
+    still[5:12, 0] = torch.tensor([0.1, 0.0])
+    assert float(swing_path_penalty(still, stance_cen2, plan, cfg)) > 0
