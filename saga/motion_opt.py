@@ -101,8 +101,10 @@ class MotionOptConfig:
     min_swing: int = 10  # frames a foot stays in the air between lift-off and touch-down in the labels.
     # swing paths (added): between two stances of one foot (labels), its horizontal centroid stays near the
     # straight segment from where it lifted to where it lands. Without it a swinging foot is bound only by
-    # the markers, the ground and the support, and swung round furniture (43-84 cm off its step line)
-    w_swing: float = 1.0e4  # m^-2: squared sideways distance from that segment beyond swing_tol
+    # the markers, the ground and the support, and swung round furniture (43-84 cm off its step line).
+    # Off by default: at 1e4 a left-hand run of a mirrored placement no longer mirrors the right-hand
+    # one (5 cm apart, 2 mm without the term)
+    w_swing: float = 0.0  # m^-2 (1e4 measured): squared sideways distance from that segment beyond swing_tol
     swing_tol: float = 0.03  # m sideways a swing may stray for free (real steps: up to ~13 cm)
     w_blend: float = 20.0  # pull of the last blend_frames frames towards the grasp pose (rad^2, m^2)
     blend_frames: int = 10
